@@ -308,27 +308,34 @@ def test_time_gap_kept_in_closed_loop(name):
 
 
 def test_cached_kkt_matches_qp_backends():
-    # Steady following behind a constant-speed leader: after two OSQP solves the active
-    # set's KKT factorisation is cached and later steps are solved exactly with it. Each
-    # such plan must equal an independent interior-point solve of the same QP (clarabel)
-    # and the OSQP path (kkt_cache = 0) to solver accuracy.
-    cfg = _cfg("jis-d0801")
-    gap = cfg.headway(15.0, 15.0) + 0.5
+    # Steady following behind a constant-speed leader: the banded path keeps the gbtrf
+    # factors of its active set, and (with banded = 0) the general KKT factorisation of
+    # the active set OSQP found is cached after two solves; later steps are solved exactly
+    # with them. Each such plan must equal an independent interior-point solve of the same
+    # QP (clarabel) and the OSQP path (kkt_cache = banded = 0) to solver accuracy.
+    gap = _cfg("jis-d0801").headway(15.0, 15.0) + 0.5
     plans = {}
-    for name, c in (("kkt", cfg), ("osqp", _cfg("jis-d0801", options={"kkt_cache": 0}))):
-        ctrl = MpcQpController(c)
+    runs = (("banded", {}), ("kkt", {"banded": 0}), ("osqp", {"kkt_cache": 0, "banded": 0}))
+    for name, options in runs:
+        ctrl = MpcQpController(_cfg("jis-d0801", options=options))
         obs = Observation(0.0, 15.0, 0.1, gap, 15.0, 0.0)
         ctrl.reset(obs)
         for i in range(6):
             ctrl.step(Observation(0.1 * i, 15.0, 0.1, gap, 15.0, 0.0))
         plans[name] = ctrl._last_plan
+        if name == "banded":
+            assert ctrl.banded_hits == 6 and plans[name].status == "solved (banded KKT)"
         if name == "kkt":
             assert ctrl.kkt_hits >= 3 and plans[name].status == "solved (cached KKT)"
+        if name == "osqp":
+            assert ctrl.kkt_hits == ctrl.banded_hits == 0
     obs = Observation(0.5, 15.0, 0.1, gap, 15.0, 0.0)
     ref = MpcQpController(_cfg("jis-d0801", solver="clarabel")).plan(obs, t_rem=0.0)
-    for k in ("gap", "v", "a", "jerk"):
-        np.testing.assert_allclose(getattr(plans["kkt"], k), getattr(ref, k), atol=1e-5, err_msg=k)
-        np.testing.assert_allclose(getattr(plans["kkt"], k), getattr(plans["osqp"], k), atol=1e-5, err_msg=k)
+    for name in ("banded", "kkt"):
+        for k in ("gap", "v", "a", "jerk"):
+            np.testing.assert_allclose(getattr(plans[name], k), getattr(ref, k), atol=1e-5, err_msg=(name, k))
+            np.testing.assert_allclose(getattr(plans[name], k), getattr(plans["osqp"], k), atol=1e-5,
+                                       err_msg=(name, k))
 
 
 def _tight_osqp(limits: str) -> MpcQpController:
@@ -344,7 +351,7 @@ def _tight_osqp(limits: str) -> MpcQpController:
 def test_banded_first_plan_matches_osqp(limits, obs):
     # The banded path solves the KKT system of the guessed active set exactly, and only
     # accepts a KKT point of the QP; on the hard approach (limits active in the first
-    # plan) it must reject the empty-set candidate and leave the plan to OSQP. Either way
+    # plan) it must reject the empty-set candidate and find the active set. Either way
     # the plan is the QP's solution: OSQP at 1e-9 agrees within 1e-6 (jerk) and 1e-5 m.
     ctrl = MpcQpController(_cfg(limits))
     plan = ctrl.plan(obs)
@@ -354,8 +361,11 @@ def test_banded_first_plan_matches_osqp(limits, obs):
     assert np.max(np.abs(plan.gap - ref.gap)) < 1e-5
     assert np.max(np.abs(plan.v - ref.v)) < 1e-6
     hard = obs.gap < 100.0
-    assert ctrl.banded_hits == (0 if hard else 1)
-    assert plan.status == ("solved" if hard else "solved (banded KKT)")
+    # The hard approach starts from the empty-set guess, which violates a_min and the jerk
+    # limit; the primal-dual active-set updates must reach the optimum with bounds active.
+    assert ctrl.banded_hits == 1 and plan.status == "solved (banded KKT)"
+    assert ctrl._bset is not None
+    assert bool(np.any(ctrl._bset[0] | ctrl._bset[1])) == hard
 
 
 def test_banded_path_taken_in_approach_and_matches_osqp():

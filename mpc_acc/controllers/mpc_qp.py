@@ -113,13 +113,15 @@ from __future__ import annotations
 
 import math
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 import numpy.typing as npt
 import scipy.sparse as sp
-from scipy.linalg.lapack import dgbsv as _dgbsv
+from scipy.linalg.lapack import dgbtrf as _dgbtrf
+from scipy.linalg.lapack import dgbtrs as _dgbtrs
 
 from ..errors import ParameterError
 from .base import Command, Controller, ControllerConfig, Observation
@@ -173,6 +175,7 @@ _DEFAULTS: dict[str, float] = {
     "polish_refine_iter": 1.0,
     "kkt_cache": 1.0,
     "banded": 1.0,
+    "banded_iter": 3.0,
     "regulate_inside": 1.0,
 }
 
@@ -189,8 +192,6 @@ class Plan:
         Planned gap [m], speed [m/s] and acceleration [m/s^2].
     jerk : ndarray, shape (N,)
         Planned jerk per stage [m/s^3].
-    headway : ndarray, shape (N+1,)
-        Exact Eq. 12 headway ``S(v_k, v_l,k)`` at the planned speeds [m].
     v_l, a_l : ndarray, shape (N+1,)
         Predicted leader speed and acceleration.
     h : ndarray, shape (N,)
@@ -209,6 +210,8 @@ class Plan:
         Solver iterations (summed over instances and retries) when known.
     solve_time_s : float
         Time spent in the solver calls [s].
+    headway_params : tuple of float
+        ``(P, tau_d, d, d_l)`` of Eq. 12, for :attr:`headway`.
     """
 
     t: FloatArray
@@ -216,7 +219,6 @@ class Plan:
     v: FloatArray
     a: FloatArray
     jerk: FloatArray
-    headway: FloatArray
     v_l: FloatArray
     a_l: FloatArray
     h: FloatArray
@@ -227,6 +229,14 @@ class Plan:
     ok: bool
     iterations: int | None
     solve_time_s: float
+    headway_params: tuple[float, float, float, float]
+
+    @property
+    def headway(self) -> FloatArray:
+        """Exact Eq. 12 headway ``S(v_k, v_l,k)`` at the planned speeds [m], shape (N+1,)."""
+        P, tau_d, d, d_l = self.headway_params
+        v, vl = self.v, self.v_l
+        return P + tau_d * v + v * v / (2.0 * d) - vl * vl / (2.0 * d_l)
 
 
 def leader_prediction(
@@ -387,6 +397,8 @@ class MpcQpController(Controller):
         # A profile without a time gap ("none") gets no margin either.
         self._tg_plan = self._tg + opts["time_gap_margin"] if self._tg > 0.0 else 0.0
         self._jl_const = lim.jerk_is_constant
+        self._S_params = (float(config.P), float(config.tau_d), float(config.d), float(config.d_l))
+        self._S_quad = 0.5 / float(config.d) - 0.5 / float(config.d_l)  # v_l^2 coefficient of S(v_l, v_l)
         self._jl0 = float(lim.jerk_values[0])
         self._build()
         self.reset_state()
@@ -527,6 +539,11 @@ class MpcQpController(Controller):
         self._kkt_stable: tuple[float, FloatArray] | None = None
         self.kkt_hits = 0
         self.banded_hits = 0
+        # gbtrf factors of the banded KKT systems last used: (grid key, Px, active set, LU, pivots).
+        self._bfac: list[tuple[float, FloatArray, bytes, FloatArray, Any]] = []
+        # Active bounds (lower, upper) of the last solution when the banded path found it.
+        self._bset: tuple[npt.NDArray[np.bool_], npt.NDArray[np.bool_]] | None = None
+        self._bset_new = self._bset
         # Two OSQP instances, both set up here once: a fast one (one Ruiz pass, used for
         # warm-started steps) and a robust one (OSQP's default 10 passes, used for cold
         # starts and as a retry). Measured cold first plan: ~400-1300 iterations with 10
@@ -541,6 +558,8 @@ class MpcQpController(Controller):
         self._A.data[:] = self._A_vals[self._A_order]
         self._A_key = T0
         self._set_default_bounds()
+        self._bounds_key: tuple[bool, float] | None = None  # (leader, v_set) the soft rows' bounds hold
+        self._acc_plain = False  # the acceleration rows hold the plain limits
         self._osqp_inf = 1e30
         if self._backend == "osqp":
             import osqp
@@ -760,7 +779,7 @@ class MpcQpController(Controller):
             vq = round(max(v_l, 0.0) / step) * step
         else:
             vq = math.nan  # per stage
-        n_track = int(np.count_nonzero(tk[1:] < t_rem - 1e-9)) if leader else 0
+        n_track = int(np.count_nonzero(tk[1:] < t_rem - 1e-9)) if leader and t_rem > 0.0 else 0
         key = (T_h, n_track, vq)
         Px = self._P_cache.get(key) if vq == vq else None
         if Px is None:
@@ -777,13 +796,14 @@ class MpcQpController(Controller):
         # and the duals scale with the ~100 m gap and OSQP's relative tolerances become
         # metres (measured: 0.5..0.9 m plan errors for all backends at N = 50).
         zr = self._zr
-        zr[self._iv_idx] = vl
-        zr[self._ia_idx] = al
+        nx = 3 * (N + 1)
+        zr[1:nx:3] = vl
+        zr[2:nx:3] = al
         if leader:
             vl1 = vl[1:]
-            zr[self._ig_idx[1:]] = cfg.P + cfg.tau_d * vl1 + vl1 * vl1 * (0.5 / cfg.d - 0.5 / cfg.d_l)
+            zr[3:nx:3] = cfg.P + vl1 * (cfg.tau_d + vl1 * self._S_quad)
         else:
-            zr[self._ig_idx[1:]] = 0.0
+            zr[3:nx:3] = 0.0
         zr[0] = gap0
 
         # Bounds.
@@ -792,8 +812,10 @@ class MpcQpController(Controller):
         lb[0:3] = ub[0:3] = (gap0, v0, a0)
         r = self._r_dyn
         lb[r:r + 3 * N:3] = ub[r:r + 3 * N:3] = np.diff(xl)
-        lb[self._r_tg:self._r_tg + N] = 0.0 if leader else -np.inf
-        ub[self._r_vset:self._r_vset + N] = v_set
+        if self._bounds_key != (leader, v_set):
+            lb[self._r_tg:self._r_tg + N] = 0.0 if leader else -np.inf
+            ub[self._r_vset:self._r_vset + N] = v_set
+            self._bounds_key = (leader, v_set)
         if not self._jl_const:  # a constant jerk limit is written once (_set_default_bounds)
             # Jerk limit at the largest planned speed of each stage (previous plan's speeds,
             # else the current speed held).
@@ -802,9 +824,13 @@ class MpcQpController(Controller):
             reach = np.cumsum(jla * hs)
             lb[self._r_jerk:self._r_jerk + N] = -jla
             ub[self._r_jerk:self._r_jerk + N] = jla
-        # Acceleration bounds, relaxed to the reachable set when a0 is already outside.
-        lb[self._r_acc:self._r_acc + N] = np.minimum(lim.a_min, a0 + reach)
-        ub[self._r_acc:self._r_acc + N] = np.maximum(lim.a_max, a0 - reach)
+        # Acceleration bounds, relaxed to the reachable set when a0 is already outside
+        # (inside, a0 + reach >= a_min and a0 - reach <= a_max: the plain limits).
+        inside = lim.a_min <= a0 <= lim.a_max
+        if not (inside and self._acc_plain):
+            lb[self._r_acc:self._r_acc + N] = np.minimum(lim.a_min, a0 + reach)
+            ub[self._r_acc:self._r_acc + N] = np.maximum(lim.a_max, a0 - reach)
+            self._acc_plain = inside
         if self._A_key != T_h:
             self._A.data[:] = Ax
             self._A_key = T_h
@@ -812,34 +838,34 @@ class MpcQpController(Controller):
         lbd = lb - Azr
         ubd = ub - Azr
 
-        # Warm start: the last solution in the new deviation coordinates, advanced by one
-        # stage when both grids are uniform and exactly one step has elapsed.
-        zp = self._z_prev
-        if zp is None or self._y_prev is None:
-            x_ws, y_ws = np.zeros(self._n), np.zeros(self._m)
-        elif self._zp_uniform and h == dt and abs(t0 - self._zp_t0 - dt) < 1e-6 * dt:
-            x_ws, y_ws = zp[self._perm_x] - zr, self._y_prev[self._perm_y]
-        else:
-            x_ws, y_ws = zp - zr, self._y_prev
+        def warm_start() -> tuple[FloatArray, FloatArray]:
+            # The last solution in the new deviation coordinates, advanced by one stage
+            # when both grids are uniform and exactly one step has elapsed (only built
+            # when OSQP is called).
+            zp, yp = self._z_prev, self._y_prev
+            if zp is None or yp is None:
+                return np.zeros(self._n), np.zeros(self._m)
+            if self._zp_uniform and h == dt and abs(t0 - self._zp_t0 - dt) < 1e-6 * dt:
+                return zp[self._perm_x] - zr, yp[self._perm_y]
+            return zp - zr, yp
 
         if self._backend == "osqp":
-            y, status, ok, it, elapsed = self._solve_osqp(T_h, Ax, Px, lbd, ubd, x_ws, y_ws)
+            y, status, ok, it, elapsed = self._solve_osqp(T_h, Ax, Px, lbd, ubd, warm_start)
         else:
             y, status, ok, it, elapsed = self._solve_qpsolvers(Px, lbd, ubd)
         z: FloatArray | None = None
         if ok and y is not None:
             z = y + zr
             self._z_prev, self._zp_t0, self._zp_uniform = z, t0, h == dt
-            gap, v, a = z[self._ig_idx], z[self._iv_idx], z[self._ia_idx]
+            gap, v, a = z[0:nx:3], z[1:nx:3], z[2:nx:3]
             jerk = z[self._iu:self._iu + N]
         else:
             nanv = np.full(N + 1, np.nan)
             gap, v, a, jerk = nanv, nanv, nanv, np.full(N, np.nan)
-        headway = cfg.P + cfg.tau_d * v + v * v / (2.0 * cfg.d) - vl * vl / (2.0 * cfg.d_l)
         return Plan(
-            t=tk, gap=gap, v=v, a=a, jerk=jerk, headway=headway, v_l=vl, a_l=al, h=hs, t0=t0,
+            t=tk, gap=gap, v=v, a=a, jerk=jerk, v_l=vl, a_l=al, h=hs, t0=t0,
             t_rem=t_rem, mode="follow" if leader else "cruise", status=status, ok=ok,
-            iterations=it, solve_time_s=elapsed,
+            iterations=it, solve_time_s=elapsed, headway_params=self._S_params,
         )
 
     def _matvec_A(self, x: FloatArray) -> FloatArray:
@@ -989,31 +1015,96 @@ class MpcQpController(Controller):
         )
 
     def _banded_try(
-        self, Ax: FloatArray, Px: FloatArray, lb: FloatArray, ub: FloatArray
+        self, key: float, Ax: FloatArray, Px: FloatArray, lb: FloatArray, ub: FloatArray
     ) -> tuple[FloatArray, FloatArray] | None:
         """Exact solve of the equality-constrained QP of a guessed active set; None unless optimal.
 
         The guess is the active set of the acceleration, speed and jerk bounds in the last
         dual (empty at first, and usually in an approach); every other inequality is taken
         as inactive and the slacks as zero. The stage-ordered KKT system is banded (see
-        :meth:`_banded_layout`) and solved by LAPACK's gbsv in time linear in N (~25 us
-        at N = 50 for the empty set, against ~300 us for OSQP's refactorisation, ADMM and
-        polishing when P and A change every step of an approach). As in :meth:`_kkt_try`
-        the candidate is accepted only if it satisfies every row of the QP (1e-7) and the
-        active bounds' multipliers have the optimal sign (1e-9); with the slack bounds'
-        multipliers ``-slack_lin <= 0`` and zero ones elsewhere it then satisfies the KKT
-        conditions of the convex QP, i.e. it is its solution.
+        :meth:`_banded_layout`): LAPACK's gbtrf factorises it in time linear in N and the
+        factors are kept while the grid, P and the active set stay the same, so a step of
+        steady following costs two banded triangular solves. A candidate is accepted only
+        if it satisfies every row of the QP (1e-7) and the active bounds' multipliers have
+        the optimal sign (1e-9); with the slack bounds' multipliers ``-slack_lin <= 0`` and
+        zero ones elsewhere it then satisfies the KKT conditions of the convex QP, i.e. it
+        is its solution. Otherwise up to ``banded_iter`` primal-dual active-set updates
+        follow (violated bounds enter, wrong-signed ones leave); a violated time-gap or
+        set-speed row leaves the step to the other paths.
         """
         yp = self._y_prev
-        lay = self._bd[0]
-        lower = upper = act_b = np.zeros(0, dtype=bool)
-        if yp is not None:
+        nb = 3 * self._N
+        if self._bset is not None:  # the last solution came from here: its active set
+            lower, upper = self._bset
+        elif yp is None:
+            lower = upper = np.zeros(nb, dtype=bool)
+        else:
+            # An active soft row (the time-gap or set-speed rows) is outside this system.
+            if not self._banded_representable(yp):
+                return None
+            yb = yp[self._bd[1].bound_rows]
+            lower, upper = yb < -1e-6, yb > 1e-6
+        tol = 1e-7
+        for _ in range(1 + int(self._opt["banded_iter"])):
+            act = lower | upper
+            bounds = bool(act.any())
+            lay = self._bd[1] if bounds else self._bd[0]
+            fac = self._banded_factor(lay, key, Ax, Px, act if bounds else None)
+            if fac is None:
+                return None
+            rhs = np.zeros(lay.M)
+            rhs[lay.eq_pos] = lb[lay.eq_rows]  # the variables' rhs -q is zero: q lives on the slacks
+            if bounds:
+                br = lay.bound_rows
+                rhs[lay.bound_pos] = np.where(upper, ub[br], np.where(lower, lb[br], 0.0))
+            sol, info = _dgbtrs(fac[0], lay.kl, lay.ku, rhs[:, None], fac[1], overwrite_b=1)
+            sol = sol[:, 0]
+            if info != 0 or not math.isfinite(float(sol.sum())):
+                return None
+            x = np.zeros(self._n)
+            x[lay.variables] = sol[lay.var_pos]
+            Axv = self._matvec_A(x)
+            below = lb - Axv
+            above = Axv - ub
+            feasible = float(below.max()) <= tol and float(above.max()) <= tol
+            if bounds:
+                lam = sol[lay.bound_pos]
+                wrong = (lower & (lam > 1e-9)) | (upper & (lam < -1e-9))
+            else:
+                wrong = np.zeros(nb, dtype=bool)
+            if feasible and not wrong.any():
+                y = np.zeros(self._m)
+                y[lay.rows] = sol[lay.row_pos]
+                # Slack bounds: active at zero with multiplier -slack_lin (stationarity in
+                # the slacks with zero multipliers on the time-gap and set-speed rows).
+                y[self._r_slack:] = -self._q[self._isg:]
+                self._bset_new = (lower, upper)
+                return x, y
+            soft_v = max(float(below[self._r_tg:].max()), float(above[self._r_tg:].max()))
+            if soft_v > tol:
+                return None
             br = self._bd[1].bound_rows
-            lower = yp[br] < -1e-6
-            upper = yp[br] > 1e-6
-            act_b = lower | upper
-            if act_b.any():
-                lay = self._bd[1]
+            new_lower = (lower & ~wrong) | (below[br] > tol)
+            new_upper = (upper & ~wrong) | (above[br] > tol)
+            if np.array_equal(new_lower, lower) and np.array_equal(new_upper, upper):
+                return None
+            lower, upper = new_lower, new_upper
+        return None
+
+    def _banded_representable(self, y: FloatArray) -> bool:
+        """Whether the active set of dual ``y`` has no soft (time-gap, set-speed) row: the banded path's."""
+        soft = y[self._r_tg:self._r_slack]
+        return not (float(soft.max()) > 1e-6 or float(soft.min()) < -1e-6)
+
+    def _banded_factor(
+        self, lay: _Banded, key: float, Ax: FloatArray, Px: FloatArray, act: npt.NDArray[np.bool_] | None
+    ) -> tuple[FloatArray, npt.NDArray[np.int32]] | None:
+        """LU factors (LAPACK gbtrf) of the banded KKT system of an active set, cached by (grid, P, set)."""
+        tag = act.tobytes() if act is not None else b""
+        cache = self._bfac
+        for entry in cache:
+            if entry[0] == key and entry[1] is Px and entry[2] == tag:
+                return entry[3], entry[4]
         ab = np.zeros(lay.shape)
         abf = ab.ravel()  # a view: ab is contiguous
         fl = lay.flat
@@ -1021,45 +1112,37 @@ class MpcQpController(Controller):
         abf[fl[:n_p]] = Px[lay.p_src]
         a_vals = Ax[lay.a_src]
         abf[fl[n_p:n_p + lay.n_a]] = a_vals
-        rhs = np.zeros(lay.M)
-        # The variables' rhs -q is zero: q is non-zero only on the slacks.
-        rhs[lay.eq_pos] = lb[lay.eq_rows]
-        if lay.bound_rows.size:
-            act = np.zeros(self._m, dtype=bool)
-            act[lay.bound_rows] = act_b
+        if act is not None:
+            on = np.zeros(self._m, dtype=bool)
+            on[lay.bound_rows] = act
             a_vals = a_vals.copy()
-            a_vals[lay.a_bound] *= act[lay.a_bound_row]
+            a_vals[lay.a_bound] *= on[lay.a_bound_row]
             # An inactive bound's row reads "its multiplier = 0" (unit diagonal, zero rhs).
-            abf[fl[n_p + 2 * lay.n_a:]] = ~act_b
-            br = lay.bound_rows
-            rhs[lay.bound_pos] = np.where(upper, ub[br], np.where(lower, lb[br], 0.0))
+            abf[fl[n_p + 2 * lay.n_a:]] = ~act
         abf[fl[n_p + lay.n_a:n_p + 2 * lay.n_a]] = a_vals
-        _, _, sol, info = _dgbsv(lay.kl, lay.ku, ab, rhs[:, None], overwrite_ab=1, overwrite_b=1)
-        sol = sol[:, 0]
-        if info != 0 or not math.isfinite(float(sol.sum())):
+        lu, piv, info = _dgbtrf(ab, lay.kl, lay.ku, overwrite_ab=1)
+        if info != 0:
             return None
-        x = np.zeros(self._n)
-        x[lay.variables] = sol[lay.var_pos]
-        Axv = self._matvec_A(x)
-        if not (float(np.min(Axv - lb)) >= -1e-7 and float(np.min(ub - Axv)) >= -1e-7):
-            return None
-        if lay.bound_rows.size:
-            lam_b = sol[lay.bound_pos]
-            if np.any(lam_b[lower] > 1e-9) or np.any(lam_b[upper] < -1e-9):
-                return None
-        y = np.zeros(self._m)
-        y[lay.rows] = sol[lay.row_pos]
-        # Slack bounds: active at zero with multiplier -slack_lin (stationarity in the
-        # slacks with zero multipliers on the time-gap and set-speed rows).
-        y[self._r_slack:] = -self._q[self._isg:]
-        return x, y
+        if len(cache) >= 4:
+            cache.pop(0)
+        cache.append((key, Px, tag, lu, piv))
+        return lu, piv
 
     def _solve_osqp(
         self, key: float, Ax: FloatArray, Px: FloatArray, lb: FloatArray, ub: FloatArray,
-        x_ws: FloatArray, y_ws: FloatArray,
+        warm_start: Callable[[], tuple[FloatArray, FloatArray]],
     ) -> tuple[FloatArray | None, str, bool, int | None, float]:
-        """Exact cached-KKT solve when valid, else OSQP (fast instance, then the robust one)."""
+        """Exact banded or cached-KKT solve when valid, else OSQP (fast instance, then the robust one)."""
         t0 = time.perf_counter()
+        if self._opt["banded"]:
+            hit = self._banded_try(key, Ax, Px, lb, ub)
+            if hit is not None:
+                self.banded_hits += 1
+                self._y_prev = hit[1]
+                self._bset = self._bset_new
+                self._kkt_stable = (key, Px)
+                return hit[0], "solved (banded KKT)", True, 0, time.perf_counter() - t0
+        self._bset = None
         if self._opt["kkt_cache"] and self._z_prev is not None:
             hit = self._kkt_try(key, Px, lb, ub)
             if hit is not None:
@@ -1067,19 +1150,8 @@ class MpcQpController(Controller):
                 self._y_prev = hit[1]
                 self._kkt_stable = (key, Px)
                 return hit[0], "solved (cached KKT)", True, 0, time.perf_counter() - t0
-        if self._opt["banded"]:
-            hit = self._banded_try(Ax, Px, lb, ub)
-            if hit is not None:
-                self.banded_hits += 1
-                self._y_prev = hit[1]
-                # As after an OSQP solve: once P and A have stayed the same for two solves,
-                # factorise this active set (two triangular solves a step from then on).
-                if (self._opt["kkt_cache"] and self._kkt_stable is not None
-                        and self._kkt_stable[0] == key and self._kkt_stable[1] is Px):
-                    self._kkt_build(key, Px, lb, ub, hit[1])
-                self._kkt_stable = (key, Px)
-                return hit[0], "solved (banded KKT)", True, 0, time.perf_counter() - t0
         order = (1,) if self._z_prev is None else (0, 1)
+        x_ws, y_ws = warm_start()
         it = 0
         elapsed = 0.0
         x: FloatArray | None = None
@@ -1124,7 +1196,8 @@ class MpcQpController(Controller):
                 # Factorise this active set once P and A have stayed the same for two
                 # solves (not on every step of an approach, where they change each step).
                 if (self._opt["kkt_cache"] and self._kkt_stable is not None
-                        and self._kkt_stable[0] == key and self._kkt_stable[1] is Px):
+                        and self._kkt_stable[0] == key and self._kkt_stable[1] is Px
+                        and not (self._opt["banded"] and self._banded_representable(ys))):
                     self._kkt_build(key, Px, lb, ub, ys)
                 self._kkt_stable = (key, Px)
                 break
