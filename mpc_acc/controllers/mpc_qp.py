@@ -543,7 +543,7 @@ class MpcQpController(Controller):
         self._bfac: list[tuple[float, FloatArray, bytes, FloatArray, Any]] = []
         # Active bounds (lower, upper) of the last solution when the banded path found it.
         self._bset: tuple[npt.NDArray[np.bool_], npt.NDArray[np.bool_]] | None = None
-        self._bset_new = self._bset
+        self._bset_new: tuple[npt.NDArray[np.bool_], npt.NDArray[np.bool_]] | None = None
         # Two OSQP instances, both set up here once: a fast one (one Ruiz pass, used for
         # warm-started steps) and a robust one (OSQP's default 10 passes, used for cold
         # starts and as a retry). Measured cold first plan: ~400-1300 iterations with 10
