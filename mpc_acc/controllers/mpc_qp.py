@@ -265,6 +265,10 @@ def leader_prediction(
     v0 = max(v_l, 0.0)
     if a_l == 0.0:
         return v0 * t, np.full_like(t, v0), np.zeros_like(t)
+    t_end = float(t.max()) if t.size else 0.0
+    if (a_l > 0.0 and t_end < t_accel) or (a_l < 0.0 and v0 + a_l * t_end > 0.0):
+        # No change of phase within t: plain constant acceleration.
+        return v0 * t + 0.5 * a_l * t * t, v0 + a_l * t, np.full_like(t, a_l)
     if a_l > 0.0:
         ta = np.minimum(t, t_accel)
         moving = t < t_accel
@@ -811,7 +815,7 @@ class MpcQpController(Controller):
         lb, ub = self._l, self._u
         lb[0:3] = ub[0:3] = (gap0, v0, a0)
         r = self._r_dyn
-        lb[r:r + 3 * N:3] = ub[r:r + 3 * N:3] = np.diff(xl)
+        lb[r:r + 3 * N:3] = ub[r:r + 3 * N:3] = xl[1:] - xl[:-1]
         if self._bounds_key != (leader, v_set):
             lb[self._r_tg:self._r_tg + N] = 0.0 if leader else -np.inf
             ub[self._r_vset:self._r_vset + N] = v_set
@@ -1102,7 +1106,7 @@ class MpcQpController(Controller):
         """LU factors (LAPACK gbtrf) of the banded KKT system of an active set, cached by (grid, P, set)."""
         tag = act.tobytes() if act is not None else b""
         cache = self._bfac
-        for entry in cache:
+        for entry in reversed(cache):  # the most recent first
             if entry[0] == key and entry[1] is Px and entry[2] == tag:
                 return entry[3], entry[4]
         ab = np.zeros(lay.shape)
