@@ -134,7 +134,7 @@ class _NlpStatus:
 @pytest.mark.parametrize("fault", ["iteration_limit", "infeasible"])
 def test_qp_solver_faults_in_closed_loop(monkeypatch, fault):
     sc = _scenario("mpc-qp", gap0=26.0, leader=PiecewiseAccelLeader(20.0, (0.0, 5.0), (0.0, -2.0)))
-    cfg = replace(sc.config, options={"banded": 0})  # force every step through OSQP
+    cfg = replace(sc.config, options={"banded": 0, "fast_path": 0})  # force every step through OSQP
     ctrl = make_controller("mpc-qp", cfg)
     inner = ctrl.inner
     monkeypatch.setattr(inner, "_kkt_try", lambda *a, **k: None)

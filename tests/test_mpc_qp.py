@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from mpc_acc.controllers.base import ControllerConfig, Observation
-from mpc_acc.controllers.mpc_qp import MpcQpController
+from mpc_acc.controllers.mpc_qp import MpcQpController, Plan
 from mpc_acc.errors import ParameterError
 from mpc_acc.limits import PROFILES
 from mpc_acc.minimum_jerk import solve_closed_form
@@ -245,7 +245,7 @@ def _raise(which):
 def test_solver_fault_gives_finite_fallback(monkeypatch, fault):
     # The exact direct paths (banded and cached KKT) would answer these steps without
     # OSQP; they are off so that the faulty OSQP is what is asked.
-    direct_off = {"banded": 0, "kkt_cache": 0}
+    direct_off = {"banded": 0, "kkt_cache": 0, "fast_path": 0}
     ctrl = MpcQpController(_cfg("jis-d0801", options=direct_off))
     ctrl.reset(OBS0)
     first = ctrl.step(OBS0)
@@ -340,7 +340,8 @@ def test_cached_kkt_matches_qp_backends():
 
 def _tight_osqp(limits: str) -> MpcQpController:
     """OSQP alone (no direct path) at a tight tolerance: the reference of the direct paths."""
-    return MpcQpController(_cfg(limits, options={"banded": 0, "kkt_cache": 0, "eps": 1e-9, "eps_retry": 1e-10}))
+    return MpcQpController(_cfg(limits, options={"banded": 0, "kkt_cache": 0, "fast_path": 0, "eps": 1e-9,
+                                                  "eps_retry": 1e-10}))
 
 
 @pytest.mark.parametrize(("limits", "obs"), [
@@ -353,7 +354,7 @@ def test_banded_first_plan_matches_osqp(limits, obs):
     # accepts a KKT point of the QP; on the hard approach (limits active in the first
     # plan) it must reject the empty-set candidate and find the active set. Either way
     # the plan is the QP's solution: OSQP at 1e-9 agrees within 1e-6 (jerk) and 1e-5 m.
-    ctrl = MpcQpController(_cfg(limits))
+    ctrl = MpcQpController(_cfg(limits, options={"fast_path": 0}))
     plan = ctrl.plan(obs)
     ref = _tight_osqp(limits).plan(obs)
     assert plan.ok and ref.ok
@@ -376,7 +377,7 @@ def test_banded_path_taken_in_approach_and_matches_osqp():
     # accurate when polishing fails: 3.5e-4 in jerk measured, not what is tested here).
     for limits, x0, v0, gap0, vl0, steps in (("jis-d0801", 0.0, 20.0, 200.0, 10.0, 60),
                                               ("jis-d0801", 0.0, 30.0, 70.0, 15.0, 60)):
-        ctrl = MpcQpController(_cfg(limits))
+        ctrl = MpcQpController(_cfg(limits, options={"fast_path": 0}))
         ref = _tight_osqp(limits)
         x, v, a, xl = x0, v0, 0.0, gap0
         ctrl.reset(Observation(0.0, v, a, xl - x, vl0, 0.0))
@@ -397,3 +398,61 @@ def test_banded_path_taken_in_approach_and_matches_osqp():
             # Unconstrained approach: no OSQP call at all (the first, cold plan included).
             assert ctrl.banded_hits == steps and ctrl.kkt_hits == 0
         assert ctrl.failures == 0
+
+
+@pytest.mark.parametrize("scenario", ["paper_approach", "accelerating_leader", "sine_leader", "us06"])
+def test_closed_form_path_matches_qp_in_closed_loop(scenario):
+    # Closed loop with the default paths: on every step that the closed-form fast path
+    # answers, the plan must be the QP's optimum, i.e. agree with tight OSQP (no direct
+    # path, 1e-9) on the same observation and arrival time; and the whole run must match
+    # the run without the fast path (banded / OSQP only) to solver tolerance. The
+    # scenarios are the shipped ones on which the fast path is taken (an approach with a
+    # constant-speed, an accelerating, a sinusoidal leader and a drive cycle).
+    from dataclasses import replace
+    from pathlib import Path
+
+    from mpc_acc.scenario import load_scenario
+    from mpc_acc.simulate import simulate
+
+    path = Path(__file__).resolve().parents[1] / "problems" / f"{scenario}.toml"
+    sc = load_scenario(path, ["simulation.duration=40"])
+    runs = {}
+    for fast in (1, 0):
+        cfg = replace(sc.config, options={"fast_path": fast})
+        ctrl = MpcQpController(cfg)
+        seen: list[tuple[Observation, Plan]] = []
+        step = ctrl.step
+
+        def record(obs, step=step, ctrl=ctrl, seen=seen):
+            cmd = step(obs)
+            if ctrl._last_plan is not None and ctrl._last_plan.status == "solved (closed form)":
+                seen.append((obs, ctrl._last_plan))
+            return cmd
+
+        ctrl.step = record
+        runs[fast] = (simulate(replace(sc, config=cfg), ctrl), ctrl, seen)
+    res, ctrl, seen = runs[1]
+    assert ctrl.closed_form_hits == len(seen) > 0
+    assert runs[0][1].closed_form_hits == 0
+    # Two references: the banded exact KKT solve (an independent direct method, exact to
+    # rounding: 1e-8) and OSQP alone at eps 1e-9 (iterative, polished when polishing
+    # succeeds: ~1e-6 measured, so 1e-5).
+    exact = MpcQpController(replace(sc.config, options={"fast_path": 0, "kkt_cache": 0}))
+    osqp = MpcQpController(replace(sc.config, options={"banded": 0, "kkt_cache": 0, "fast_path": 0, "eps": 1e-9,
+                                                       "eps_retry": 1e-10}))
+    n_exact = 0
+    for obs, plan in seen[:: max(1, len(seen) // 25)]:
+        for ref, tol in ((exact, 1e-8), (osqp, 1e-5)):
+            want = ref.plan(obs, t_rem=plan.t_rem)
+            assert want.ok
+            if ref is exact:
+                if want.status != "solved (banded KKT)":
+                    continue
+                n_exact += 1
+            for k in ("jerk", "gap", "v", "a"):
+                err = np.max(np.abs(getattr(plan, k) - getattr(want, k)))
+                assert err < tol * max(1.0, float(np.max(np.abs(getattr(want, k))))), (k, obs.t, want.status, err)
+    assert n_exact > 0
+    # OSQP steps of either run are polished (exact) or eps_retry = 1e-6 accurate.
+    assert np.max(np.abs(res.jerk_cmd - runs[0][0].jerk_cmd)) < 1e-4
+    assert np.max(np.abs(res.gap - runs[0][0].gap)) < 1e-4

@@ -72,6 +72,14 @@ Fallback
     ``fallbacks`` count these events; :meth:`MpcQpController.step` never
     raises for a solver problem and never returns NaN.
 
+Solve order
+    Every answer is the QP's optimum, whichever path gives it: the closed form of
+    the approach (``fast_path``, certified analytically), else the banded exact
+    solve of the guessed active set (``banded``), else the cached general KKT
+    factorisation (``kkt_cache``), else OSQP (polished; re-solved tighter when
+    polishing fails). The first three are exact to rounding and accept a
+    candidate only when it satisfies the QP's optimality conditions.
+
 Options (``config.options``)
 ----------------------------
 ``w_u`` (1), ``w_gap``/``w_v``/``w_a`` stage weights (1, 1, 1, times the stage
@@ -87,12 +95,18 @@ within the ``N dt`` horizon, regulate on every stage instead of tracking from
 the arrival on; keeps P fixed, leaves the quintic by ~0.02 m/s in the last
 ``N dt``; 0 follows the quintic to 0.001 m/s), ``kkt_cache`` (1: exact solve
 with the cached KKT factorisation of the last active set while P and A stay
-the same and it remains optimal; OSQP otherwise), ``banded`` (1: otherwise first
-an exact solve of the KKT system of the last active set of the acceleration, speed
-and jerk bounds, ordered stage by stage so that it is banded and LAPACK's gbsv solves
-it in time linear in N, accepted only if it is the QP's optimum; in a shrinking-horizon
-approach P and A change every step and OSQP would refactorise each time; counted by
-``banded_hits``), ``t_arrival_max`` (60 s,
+the same and it remains optimal; OSQP otherwise), ``banded`` (1: first an exact
+solve of the KKT system of the last active set of the acceleration, speed and jerk
+bounds, ordered stage by stage so that it is banded; LAPACK's gbtrf factorises it in
+time linear in N, the factors are kept while the grid, P and the active set stay the
+same (a step of steady following is then two banded triangular solves), and up to
+``banded_iter`` (3) primal-dual active-set updates follow a rejected candidate; accepted
+only if it is the QP's optimum; counted by ``banded_hits``), ``fast_path`` (1: during
+an approach, when the arrival is the horizon end, the closed-form optimum of the
+terminal regulator, :mod:`~mpc_acc.controllers.fastpath`, is used without any solver
+whenever its certificate shows that no inequality binds; it is then the QP's optimum;
+counted by ``closed_form_hits``; OSQP backend only, so that the qpsolvers backends
+always solve the QP), ``t_arrival_max`` (60 s,
 cap on ``T_rem``), ``reengage_dv`` (0.5 m/s: an approach, first or after an
 arrival, needs this relative speed; smaller residuals are left to the
 regulation), ``hold_steps`` (5), ``uniform_stages`` (0: the first stage is
@@ -126,6 +140,7 @@ from scipy.linalg.lapack import dgbtrs as _dgbtrs
 from ..errors import ParameterError
 from .base import Command, Controller, ControllerConfig, Observation
 from .commands import braking_jerk, clip_jerk
+from .fastpath import certify, terminal_regulator, terminal_weights
 
 __all__ = ["MpcQpController", "Plan", "leader_prediction"]
 
@@ -176,6 +191,7 @@ _DEFAULTS: dict[str, float] = {
     "kkt_cache": 1.0,
     "banded": 1.0,
     "banded_iter": 3.0,
+    "fast_path": 1.0,
     "regulate_inside": 1.0,
 }
 
@@ -366,6 +382,8 @@ class MpcQpController(Controller):
         Steps on which the solver failed (status, exception, non-finite).
     fallbacks : int
         Steps whose command came from a fallback.
+    closed_form_hits : int
+        Plans given by the closed-form fast path (no solver call).
     kkt_hits : int
         Solves answered by the cached KKT factorisation (no OSQP call).
     banded_hits : int
@@ -535,7 +553,8 @@ class MpcQpController(Controller):
         self._y_prev: FloatArray | None = None
         self._zp_t0 = math.nan  # observation time and grid kind of _z_prev
         self._zp_uniform = False
-        self._grid_cache: dict[float, tuple[FloatArray, FloatArray, FloatArray, FloatArray]] = {}
+        self._grid_cache: dict[float, tuple[FloatArray, FloatArray, FloatArray]] = {}
+        self._Ax_cache: dict[float, FloatArray] = {}
         self._P_cache: dict[tuple[float, int, float], FloatArray] = {}
         # Cached KKT factorisation: (A key, Px, rows, lower, upper, LU) and the (A key, Px)
         # of the last solve; see _kkt_try.
@@ -548,6 +567,8 @@ class MpcQpController(Controller):
         # Active bounds (lower, upper) of the last solution when the banded path found it.
         self._bset: tuple[npt.NDArray[np.bool_], npt.NDArray[np.bool_]] | None = None
         self._bset_new: tuple[npt.NDArray[np.bool_], npt.NDArray[np.bool_]] | None = None
+        self._bset_empty = (np.zeros(3 * N, dtype=bool), np.zeros(3 * N, dtype=bool))
+        self.closed_form_hits = 0
         # Two OSQP instances, both set up here once: a fast one (one Ruiz pass, used for
         # warm-started steps) and a robust one (OSQP's default 10 passes, used for cold
         # starts and as a retry). Measured cold first plan: ~400-1300 iterations with 10
@@ -694,8 +715,8 @@ class MpcQpController(Controller):
 
     # ------------------------------------------------------------------ core
 
-    def _grid(self, T_h: float) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
-        """Stage lengths, stage-end times, A values and jerk reach of the grid over ``T_h``.
+    def _grid(self, T_h: float) -> tuple[FloatArray, FloatArray, FloatArray]:
+        """Stage lengths, stage-end times and jerk reach of the grid over ``T_h``.
 
         Cached by ``T_h``: after an arrival the horizon is always ``N dt``, so the
         grid and everything derived from it are computed once.
@@ -705,15 +726,25 @@ class MpcQpController(Controller):
             if len(self._grid_cache) > 8:  # the shrinking approach horizon makes one per step
                 self._grid_cache.clear()
             hs = self._stage_lengths(T_h)
-            tk = np.concatenate(([0.0], np.cumsum(hs)))
-            self._set_h_values(hs)
-            Ax = self._A_vals[self._A_order]
+            tk = np.zeros(self._N + 1)
+            np.add.accumulate(hs, out=tk[1:])
             # Acceleration the jerk limit can change by up to each stage end (constant
             # jerk limit only; a speed-dependent one is evaluated per step).
-            reach = np.cumsum(self._jl0 * hs) if self._jl_const else np.zeros(self._N)
-            g = (hs, tk, Ax, reach)
+            reach = self._jl0 * tk[1:] if self._jl_const else np.zeros(self._N)
+            g = (hs, tk, reach)
             self._grid_cache[T_h] = g
         return g
+
+    def _grid_A(self, T_h: float, hs: FloatArray) -> FloatArray:
+        """CSC values of A on the grid over ``T_h`` (cached like :meth:`_grid`)."""
+        Ax = self._Ax_cache.get(T_h)
+        if Ax is None:
+            if len(self._Ax_cache) > 8:
+                self._Ax_cache.clear()
+            self._set_h_values(hs)
+            Ax = self._A_vals[self._A_order]
+            self._Ax_cache[T_h] = Ax
+        return Ax
 
     def _P_values(self, hs: FloatArray, T_h: float, n_track: int, leader: bool, c: FloatArray | float) -> FloatArray:
         """CSC values of P for a grid, the number of untracked stages and the headway slope."""
@@ -762,7 +793,7 @@ class MpcQpController(Controller):
             # P) would change every step of the last N dt of each approach.
             t_rem = 0.0
         T_h = max(t_rem, N * dt) if leader else N * dt
-        hs, tk, Ax, reach = self._grid(T_h)
+        hs, tk, reach = self._grid(T_h)
         h = float(hs[-1])
         if leader:
             xl, vl, al = leader_prediction(v_l, a_l, tk, o["leader_accel_time"])
@@ -784,16 +815,6 @@ class MpcQpController(Controller):
         else:
             vq = math.nan  # per stage
         n_track = int(np.count_nonzero(tk[1:] < t_rem - 1e-9)) if leader and t_rem > 0.0 else 0
-        key = (T_h, n_track, vq)
-        Px = self._P_cache.get(key) if vq == vq else None
-        if Px is None:
-            c = cfg.tau_d + (vl[1:] if vq != vq else vq) / cfg.d
-            Px = self._P_values(hs, T_h, n_track, leader, c)
-            if vq == vq:
-                if len(self._P_cache) > 16:
-                    self._P_cache.clear()
-                self._P_cache[key] = Px
-
         # The QP is solved for the deviation y = z - z_ref from the target trajectory
         # z_ref (gap = S(v_l), v = v_l, a = a_l, u = 0, no slack). z_ref minimises every
         # tracking term, so the state part of the linear cost vanishes; without the shift q
@@ -835,6 +856,21 @@ class MpcQpController(Controller):
             lb[self._r_acc:self._r_acc + N] = np.minimum(lim.a_min, a0 + reach)
             ub[self._r_acc:self._r_acc + N] = np.maximum(lim.a_max, a0 - reach)
             self._acc_plain = inside
+        if leader and n_track == N - 1 and o["fast_path"] and self._backend == "osqp":
+            fast = self._closed_form(hs, tk, T_h, gap0, v0, a0, xl, vl, al, vq, lb, ub, v_set, t0, t_rem)
+            if fast is not None:
+                return fast
+        key = (T_h, n_track, vq)
+        Px = self._P_cache.get(key) if vq == vq else None
+        if Px is None:
+            c = cfg.tau_d + (vl[1:] if vq != vq else vq) / cfg.d
+            Px = self._P_values(hs, T_h, n_track, leader, c)
+            if vq == vq:
+                if len(self._P_cache) > 16:
+                    self._P_cache.clear()
+                self._P_cache[key] = Px
+
+        Ax = self._grid_A(T_h, hs)
         if self._A_key != T_h:
             self._A.data[:] = Ax
             self._A_key = T_h
@@ -870,6 +906,50 @@ class MpcQpController(Controller):
             t=tk, gap=gap, v=v, a=a, jerk=jerk, v_l=vl, a_l=al, h=hs, t0=t0,
             t_rem=t_rem, mode="follow" if leader else "cruise", status=status, ok=ok,
             iterations=it, solve_time_s=elapsed, headway_params=self._S_params,
+        )
+
+    def _closed_form(
+        self, hs: FloatArray, tk: FloatArray, T_h: float, gap0: float, v0: float, a0: float,
+        xl: FloatArray, vl: FloatArray, al: FloatArray, vq: float, lb: FloatArray, ub: FloatArray,
+        v_set: float, t0: float, t_rem: float,
+    ) -> Plan | None:
+        """The approach plan in closed form when no inequality binds (None otherwise).
+
+        While the arrival is the horizon end only the last stage is tracked and, without
+        active inequalities, the QP is a terminal regulator whose optimum is the stage
+        mean of a quadratic jerk polynomial (:func:`~mpc_acc.controllers.fastpath.terminal_regulator`,
+        the piecewise-constant-jerk counterpart of Eq. 14). If that plan satisfies every
+        row of the QP (:func:`~mpc_acc.controllers.fastpath.certify`: acceleration, jerk,
+        ``v >= 0``, time gap and set speed at the stage ends, where the piecewise-linear
+        acceleration takes its extremes) it is the QP's unique optimum, and no solver is
+        called. Counted by ``closed_form_hits``.
+        """
+        cfg, o, N = self.config, self._opt, self._N
+        t1 = time.perf_counter()
+        c = cfg.tau_d + (float(vl[N]) if vq != vq else vq) / cfg.d
+        w = terminal_weights(float(hs[-1]), T_h, o["w_gap"], o["w_v"], o["w_a"], o["terminal_gain"])
+        target = (float(self._zr[3 * N]), float(vl[N]), float(al[N]))
+        gap, v, a, u = terminal_regulator(hs, gap0, v0, a0, xl[1:] - xl[:-1], target, w, o["w_u"], c, tk)
+        ra, rj = self._r_acc, self._r_jerk
+        if not certify(gap, v, a, u, lb[ra:ra + N], ub[ra:ra + N], ub[rj:rj + N], self._tg_plan, v_set):
+            return None
+        nx = 3 * (N + 1)
+        z = np.zeros(self._n)
+        z[0:nx:3], z[1:nx:3], z[2:nx:3] = gap, v, a
+        z[self._iu:self._iu + N] = u
+        self._z_prev, self._zp_t0, self._zp_uniform = z, t0, float(hs[-1]) == cfg.dt
+        # Dual for the next step: no bound active (the banded guess), slack bounds at their
+        # multiplier -slack_lin; the dynamics multipliers are left at zero (OSQP warm start).
+        y = np.zeros(self._m)
+        y[self._r_slack:] = -self._q[self._isg:]
+        self._y_prev = y
+        self._bset = self._bset_empty
+        self._kkt_stable = None
+        self.closed_form_hits += 1
+        return Plan(
+            t=tk, gap=gap, v=v, a=a, jerk=u, v_l=vl, a_l=al, h=hs, t0=t0, t_rem=t_rem, mode="follow",
+            status="solved (closed form)", ok=True, iterations=0, solve_time_s=time.perf_counter() - t1,
+            headway_params=self._S_params,
         )
 
     def _matvec_A(self, x: FloatArray) -> FloatArray:
