@@ -27,6 +27,14 @@ def test_margin_matches_hand_computation():
     assert braking_margin(26.0, 20.0, 0.0, 20.0, JIS, 3.0) == pytest.approx(expect, abs=1e-9)
 
 
+def test_margin_at_standstill_with_denormal_deceleration():
+    # Found by hypothesis: v = 0 and a = -9.6e-201 (a*a underflows to 0) made the stop
+    # time a hair negative, left no candidate time and raised ValueError inside the shield.
+    lim = PROFILES["jis-d0801"]
+    for a in (-9.6e-201, -5e-324, 0.0, 1e-300):
+        assert braking_margin(6.0, 0.0, a, 0.0, lim, 9.0) == pytest.approx(6.0, abs=1e-12)
+
+
 def test_margin_against_fine_simulation():
     rng = np.random.default_rng(0)
     for _ in range(30):

@@ -8,14 +8,21 @@ model, not an ACC law); the run's metrics count its violations.
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
 from ..errors import ParameterError
 from .base import Command, Controller, ControllerConfig, Observation
 from .delay import DelayBuffer
+from .params import ParamRange, check_ranges
 
 __all__ = ["GMController", "GMParams", "gm_accel"]
+
+_RANGES: dict[str, ParamRange] = {
+    "c": (0.0, 100.0, True),  # c = 0 is refused separately (its message says "> 0")
+    "l": (0.0, 3.0, True),
+    "m": (0.0, 3.0, True),
+    "tau_d": (0.0, 5.0, True),
+}
 
 
 @dataclass(frozen=True)
@@ -44,10 +51,7 @@ class GMParams:
     tau_d: float = 0.249
 
     def __post_init__(self) -> None:
-        for name, lo, hi in (("c", 0.0, 100.0), ("l", 0.0, 3.0), ("m", 0.0, 3.0), ("tau_d", 0.0, 5.0)):
-            v = getattr(self, name)
-            if isinstance(v, bool) or not isinstance(v, int | float) or not math.isfinite(v) or not lo <= v <= hi:
-                raise ParameterError(f"GM parameter {name} = {v!r} out of range (allowed: [{lo:g}, {hi:g}])")
+        check_ranges("GM", vars(self), _RANGES)
         if self.c == 0.0:
             raise ParameterError("GM parameter c = 0 out of range (allowed: > 0)")
 

@@ -9,14 +9,23 @@ counted in the metrics).
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
 from ..errors import ParameterError
 from .base import Command, Controller, ControllerConfig, Observation
 from .delay import DelayBuffer
+from .params import ParamRange, check_ranges
 
 __all__ = ["HellyController", "HellyParams", "helly_accel"]
+
+_RANGES: dict[str, ParamRange] = {
+    "c1": (0.0, 10.0, True),
+    "c2": (0.0, 10.0, True),
+    "alpha": (0.0, 100.0, True),
+    "beta": (0.0, 10.0, True),
+    "gamma": (-10.0, 10.0, True),
+    "tau_d": (0.0, 5.0, True),
+}
 
 
 @dataclass(frozen=True)
@@ -53,11 +62,7 @@ class HellyParams:
     tau_d: float = 0.249
 
     def __post_init__(self) -> None:
-        for name, lo, hi in (("c1", 0.0, 10.0), ("c2", 0.0, 10.0), ("alpha", 0.0, 100.0), ("beta", 0.0, 10.0),
-                             ("gamma", -10.0, 10.0), ("tau_d", 0.0, 5.0)):
-            v = getattr(self, name)
-            if isinstance(v, bool) or not isinstance(v, int | float) or not math.isfinite(v) or not lo <= v <= hi:
-                raise ParameterError(f"Helly parameter {name} = {v!r} out of range (allowed: [{lo:g}, {hi:g}])")
+        check_ranges("Helly", vars(self), _RANGES)
 
 
 def helly_accel(p: HellyParams, v: float, a: float, v_l: float, gap: float) -> float:

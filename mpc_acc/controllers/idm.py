@@ -13,8 +13,18 @@ from dataclasses import dataclass
 
 from ..errors import ParameterError
 from .base import Command, Controller, ControllerConfig, Observation
+from .params import ParamRange, check_ranges
 
 __all__ = ["IDMController", "IDMParams", "idm_accel", "idm_equilibrium_gap"]
+
+_RANGES: dict[str, ParamRange] = {
+    "v0": (0.0, 100.0, False),
+    "T": (0.0, 10.0, False),
+    "a_max": (0.0, 10.0, False),
+    "b": (0.0, 15.0, False),
+    "s0": (0.0, 100.0, True),
+    "delta": (0.0, 20.0, False),
+}
 
 
 @dataclass(frozen=True)
@@ -49,14 +59,7 @@ class IDMParams:
     delta: float = 4.0
 
     def __post_init__(self) -> None:
-        for name, lo, hi, open_lo in (("v0", 0.0, 100.0, True), ("T", 0.0, 10.0, True), ("a_max", 0.0, 10.0, True),
-                                      ("b", 0.0, 15.0, True), ("s0", 0.0, 100.0, False),
-                                      ("delta", 0.0, 20.0, True)):
-            v = getattr(self, name)
-            bad = isinstance(v, bool) or not isinstance(v, int | float) or not math.isfinite(v)
-            if bad or v > hi or v < lo or (open_lo and v <= lo):
-                lb = "(" if open_lo else "["
-                raise ParameterError(f"IDM parameter {name} = {v!r} out of range (allowed: {lb}{lo:g}, {hi:g}])")
+        check_ranges("IDM", vars(self), _RANGES)
 
 
 def idm_accel(p: IDMParams, v: float, v_l: float, gap: float) -> float:

@@ -40,10 +40,9 @@ from __future__ import annotations
 
 import math
 
-import numpy as np
-
 from ..minimum_jerk import evaluate, quintic_coefficients
 from .base import Command, Controller, ControllerConfig, Observation
+from .commands import clip_jerk
 
 __all__ = ["MinJerkController", "leader_prediction"]
 
@@ -153,12 +152,9 @@ class MinJerkController(Controller):
             info["horizon_s"] = T
             if j_follow < jerk:
                 jerk, mode = j_follow, "follow"
-        jl = float(lim.jerk_limit(v))
-        lo = max(-jl, (lim.a_min - a) / c.dt)
-        hi = min(jl, (lim.a_max - a) / c.dt)
-        if lo > hi:  # acceleration already outside the limits: move back at the jerk limit
-            lo = hi = -jl if a > lim.a_max else jl
-        cmd = float(np.clip(jerk, lo, hi)) if math.isfinite(jerk) else 0.0
+        # Clipped to the reachable accelerations, then to the jerk limit: an acceleration already
+        # outside the limits moves back at the jerk limit. A non-finite plan gives 0 unclipped.
+        cmd = clip_jerk(jerk, a, float(lim.jerk_limit(v)), c) if math.isfinite(jerk) else 0.0
         if cmd != jerk:
             self.clipped += 1
         if self._t_arr is not None:

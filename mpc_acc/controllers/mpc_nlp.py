@@ -106,6 +106,7 @@ import numpy.typing as npt
 
 from ..errors import ParameterError
 from .base import Command, Controller, ControllerConfig, Observation
+from .commands import FALLBACK_DECEL, brake_jerk, clip_jerk
 
 __all__ = ["MpcNlpController", "NlpWeights", "Plan", "leader_prediction"]
 
@@ -698,19 +699,14 @@ class MpcNlpController(Controller):
         return float(self.config.limits.jerk_limit(max(v, 0.0)))
 
     def _clip(self, u: float, obs: Observation) -> float:
-        """Clip to the jerk limit and to what keeps a within limits over one step."""
-        lim = self.config.limits
-        dt = self.config.dt
+        """Clip to what keeps a within limits over one step, then to the jerk limit.
+
+        The jerk limit has the last word: an acceleration outside its limits is
+        brought back at the largest admissible jerk.
+        """
         a = obs.a if math.isfinite(obs.a) else 0.0
         v = obs.v if math.isfinite(obs.v) else 0.0
-        jl = self._jerk_limit(v)
-        if not math.isfinite(u):
-            u = 0.0
-        lo, hi = (lim.a_min - a) / dt, (lim.a_max - a) / dt
-        u = min(max(u, lo), hi) if lo <= hi else u
-        # The jerk limit has the last word: an acceleration outside its limits
-        # is brought back at the largest admissible jerk.
-        return float(min(max(u, -jl), jl)) if math.isfinite(jl) else float(u)
+        return clip_jerk(u, a, self._jerk_limit(v), self.config)
 
     def _fallback_cmd(self, obs: Observation, info: dict[str, Any] | None, why: str) -> Command:
         self.fallbacks += 1
@@ -735,11 +731,10 @@ class MpcNlpController(Controller):
             close = obs.has_leader and obs.gap < self.config.headway(v, obs.v_l)
             a_target = lim.a_min if close else 0.0
             if not math.isfinite(a_target):
-                a_target = -3.0  # no limit profile: brake at a typical comfortable maximum
-            jl = self._jerk_limit(v)
-            u = (a_target - a) / self.config.dt
-            if math.isfinite(jl):
-                u = min(max(u, -jl), jl)
+                a_target = FALLBACK_DECEL  # no limit profile: brake at a typical comfortable maximum
+            # Not commands.braking_jerk: without a finite jerk limit this law is unbounded
+            # (braking_jerk substitutes FALLBACK_JERK).
+            u = brake_jerk(a, a_target, self._jerk_limit(v), self.config.dt)
             info["fallback_kind"] = "braking_law"
         u = self._clip(u, obs)
         return Command(jerk=u, mode="fallback", solver_ok=False, fallback=True, info=info)

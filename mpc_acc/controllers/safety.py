@@ -38,6 +38,7 @@ from typing import Any
 
 from ..limits import LimitProfile
 from .base import Command, Controller, Observation
+from .commands import FALLBACK_DECEL, brake_jerk
 
 __all__ = ["SafetyShield", "ShieldConfig", "brake_jerk", "braking_margin"]
 
@@ -119,7 +120,9 @@ def braking_margin(gap: float, v: float, a: float, v_l: float, lim: LimitProfile
     a = max(a, -D)  # braking harder than -D already: counting it as -D is conservative
     t_r = (a + D) / J
     disc = a * a + 2.0 * J * v
-    t_stop_ramp = (a + math.sqrt(disc)) / J if disc >= 0.0 else math.inf
+    # Clamped at 0: at standstill with a denormal deceleration (a = -1e-200, a*a underflows)
+    # the root comes out a hair negative and no candidate time would be left.
+    t_stop_ramp = max(0.0, (a + math.sqrt(disc)) / J) if disc >= 0.0 else math.inf
     if t_stop_ramp <= t_r:
         t_r = t_fs = t_stop_ramp
         v_r = x_r = 0.0
@@ -145,11 +148,6 @@ def braking_margin(gap: float, v: float, a: float, v_l: float, lim: LimitProfile
     cand += [t_r + r for r in _quadratic_roots(0.0, D_l - D, v_r - v_l + D_l * t_r)]
     cand += [t_r, t_l]
     return min(g(t) for t in cand if 0.0 <= t <= t_fs)
-
-
-def brake_jerk(a: float, a_target: float, j_max: float, dt: float) -> float:
-    """The jerk that moves ``a`` to ``a_target`` as fast as ``j_max`` allows, without overshoot in one step."""
-    return min(max((a_target - a) / dt, -j_max), j_max)
 
 
 class SafetyShield(Controller):
@@ -263,11 +261,13 @@ class SafetyShield(Controller):
         cmd = self.inner.step(obs)
         obs = self._tracked(obs, prev_va)
         if cmd.jerk is not None and not math.isfinite(cmd.jerk):
-            # Never pass NaN on: brake at the comfort limit and count it.
+            # Never pass NaN on: brake at the comfort limit and count it. Always towards a_min
+            # (not commands.braking_jerk, which brakes only inside the target headway): the
+            # inner law failed, so the shield does not trust the state it left.
             self.nan_commands += 1
             lim = self.config.limits
             j_lim = float(lim.jerk_limit(obs.v)) if math.isfinite(float(lim.jerk_limit(obs.v))) else 2.5
-            a_tgt = lim.a_min if math.isfinite(lim.a_min) else -3.0
+            a_tgt = lim.a_min if math.isfinite(lim.a_min) else FALLBACK_DECEL
             cmd = Command(jerk=brake_jerk(obs.a, a_tgt, j_lim, self.config.dt), mode="fallback", solver_ok=False,
                           fallback=True, info=dict(cmd.info))
         if not obs.has_leader or cmd.jerk is None:
@@ -278,7 +278,9 @@ class SafetyShield(Controller):
         J = float(lim.jerk_limit(obs.v))
         if not math.isfinite(-lim.a_min) or not math.isfinite(J):
             return cmd
-        # The comfort limits hold for every command the shield lets through.
+        # The comfort limits hold for every command the shield lets through. Not
+        # commands.clip_jerk: when no jerk reaches the comfort band in one step (lo > hi)
+        # the inner jerk is left to the certificate below instead of being forced to +-J.
         lo = max(-J, (lim.a_min - obs.a) / dt)
         hi = min(J, (lim.a_max - obs.a) / dt)
         if lo <= hi and not lo <= jerk <= hi:
