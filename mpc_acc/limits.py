@@ -103,11 +103,24 @@ class LimitProfile:
 
     def jerk_limit(self, v: npt.ArrayLike) -> FloatArray:
         """Jerk limit [m/s^3] at speed ``v`` [m/s], vectorised."""
+        if type(v) is float and v == v:  # the per-step scalar case, without numpy's dispatch
+            return np.float64(self._jerk_limit_scalar(v))
         return np.interp(
             np.asarray(v, dtype=float),
             np.asarray(self.jerk_speeds),
             np.asarray(self.jerk_values),
         )
+
+    def _jerk_limit_scalar(self, v: float) -> float:
+        """``np.interp`` of the jerk table at one finite or infinite speed, in Python floats."""
+        xs, ys = self.jerk_speeds, self.jerk_values
+        if v <= xs[0]:
+            return float(ys[0])
+        for i in range(1, len(xs)):
+            if v <= xs[i]:
+                x0, x1 = xs[i - 1], xs[i]
+                return float((ys[i] - ys[i - 1]) / (x1 - x0) * (v - x0) + ys[i - 1])  # numpy's rounding
+        return float(ys[-1])
 
     def jerk_limit_expr(self, v: Any) -> Any:
         """The jerk limit as a CasADi expression of a symbolic speed ``v``.
