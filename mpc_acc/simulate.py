@@ -57,7 +57,11 @@ class SimResult:
     metrics : dict
         Safety and comfort metrics (:func:`mpc_acc.metrics.compute_metrics`).
     solver : dict
-        Solver statistics.
+        Solver statistics (:func:`~mpc_acc.metrics.solver_stats`), the held/lost
+        leader steps, and ``statuses``: how many steps reported each solver
+        status (for mpc-qp the path that answered: ``"solved (closed form)"``,
+        ``"solved (banded KKT)"``, ``"solved (cached KKT)"``, ``"solved"`` for
+        OSQP).
     notes : tuple of str
         What the loader repaired, collisions, and similar remarks.
     """
@@ -134,6 +138,7 @@ def simulate(
     cols = {k: np.zeros(n) for k in ("t", "x", "v", "a", "gap", "x_l", "v_l", "a_l", "jerk", "acmd", "st")}
     modes: list[str] = []
     sensor_faults: dict[str, int] = {}
+    statuses: dict[str, int] = {}  # solver status of each step, e.g. which path answered mpc-qp
     collision_time: float | None = None
     t_prev = -math.inf
     m = 0
@@ -166,6 +171,9 @@ def simulate(
                          ("v_l", vl), ("a_l", al), ("jerk", jerk), ("acmd", acmd), ("st", elapsed)):
             cols[key][k] = val
         modes.append(cmd.mode)
+        status = cmd.info.get("status")
+        if isinstance(status, str):
+            statuses[status] = statuses.get(status, 0) + 1
         sensor = cmd.info.get("leader")
         if sensor in ("held", "lost"):
             sensor_faults[sensor] = sensor_faults.get(sensor, 0) + 1
@@ -187,5 +195,6 @@ def simulate(
     stats = solver_stats(res, ctrl)
     stats["leader_held_steps"] = sensor_faults.get("held", 0)
     stats["leader_lost_steps"] = sensor_faults.get("lost", 0)
+    stats["statuses"] = dict(sorted(statuses.items()))
     object.__setattr__(res, "solver", stats)
     return res

@@ -126,3 +126,18 @@ def test_simulate_cli_json_and_outputs(problems_dir, tmp_path, capsys):
     for k in ("failures", "fallbacks", "median_step_s", "p95_step_s", "max_step_s"):
         assert k in d["solver"]
     assert png.read_bytes()[:4] == b"\x89PNG" and csv.read_text().startswith("t_s,")
+
+
+def test_solver_statuses_count_every_step_and_the_fast_path(problems_dir):
+    # The per-step solver statuses are counted in res.solver["statuses"]. On the paper's
+    # approach mpc-qp answers most steps in closed form (no limit binds while the arrival
+    # is the horizon end) and the rest with the banded exact solve; with the fast path off
+    # no step may claim it.
+    sc = load_scenario(problems_dir / "closed_loop_approach.toml", ["simulation.duration=20"])
+    on = simulate(sc, "mpc-qp").solver
+    assert sum(on["statuses"].values()) == on["steps"] == 200
+    assert on["statuses"].get("solved (closed form)", 0) > 100
+    from dataclasses import replace
+
+    off = simulate(sc, make_controller("mpc-qp", replace(sc.config, options={"fast_path": 0}))).solver
+    assert "solved (closed form)" not in off["statuses"] and sum(off["statuses"].values()) == 200
