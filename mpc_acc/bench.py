@@ -20,12 +20,26 @@ What is measured
   that :class:`~mpc_acc.controllers.dompc_ref.DoMpcController` transcribes.
   The safety shield is off for every controller (it is not part of the
   optimisation being timed).
-* **Behaviour check.** Before times are compared, the closed-loop metrics
-  (min gap, min acceleration, final gap, rms jerk) of each MPC are compared
-  with its do-mpc reference at the same N: mpc-qp (every backend) with do-mpc
-  on mpc-qp's tangent headway (the same QP), mpc-nlp with do-mpc on the exact
-  Eq. 12 headway and mpc-nlp's unbounded leader-acceleration prediction (the
-  same NLP). See :data:`METRIC_TOL`.
+* **Behaviour check.** Before times are compared, each MPC is checked
+  against its do-mpc reference at the same N: mpc-qp (every backend) against
+  do-mpc on mpc-qp's tangent headway (the same QP), mpc-nlp against do-mpc on
+  the exact Eq. 12 headway and mpc-nlp's unbounded leader-acceleration
+  prediction (the same NLP), in two ways:
+
+  - *open loop*: in one more (untimed) run of the MPC's closed loop the
+    reference is stepped on the very same observation every step, and the
+    two commanded jerks are compared (:data:`OPEN_LOOP_TOL`,
+    :data:`OPEN_LOOP_OVER_FRACTION`, :data:`OPEN_LOOP_MAX`). This tests that
+    both solve the same problem to the same answer, step by step, and is not
+    affected by how the closed loop propagates differences;
+  - *closed loop*: the metrics (min gap, min acceleration, final gap, rms
+    jerk) of the MPC's own closed loop against the reference's own closed
+    loop (:data:`METRIC_TOL`). This is what a user sees, but it also measures
+    the loop's sensitivity: the plant's standstill (a stop inside a step
+    resets the acceleration to 0) turns a 1e-8 difference in a planned
+    ``v >= 0`` into a 0.05 m/s^2 step of the realised acceleration.
+
+  Either exceeding its tolerance is reported as a mismatch.
 * **Closed form.** Approaches per second of
   :func:`~mpc_acc.minimum_jerk.approach_coefficients` plus
   :func:`~mpc_acc.minimum_jerk.evaluate` (at one time per approach) on a batch
@@ -37,10 +51,12 @@ What is measured
 
 from __future__ import annotations
 
+import argparse
 import json
 import math
 import os
 import platform
+import sys
 import time
 from collections.abc import Callable
 from dataclasses import asdict, dataclass, field, replace
@@ -49,20 +65,28 @@ from typing import Any
 
 import numpy as np
 
-from .controllers import Controller, ControllerConfig, make_controller
+from .controllers import Command, Controller, ControllerConfig, Observation, make_controller
+from .errors import InputError
 from .scenario import Scenario, load_scenario
 
 __all__ = [
     "METRICS",
     "METRIC_TOL",
+    "OPEN_LOOP_MAX",
+    "OPEN_LOOP_OVER_FRACTION",
+    "OPEN_LOOP_TOL",
     "BenchSettings",
     "ControllerSpec",
+    "add_arguments",
     "batch_throughput",
     "collocation_times",
     "controller_specs",
     "machine_info",
+    "main",
     "markdown_report",
+    "open_loop_agreement",
     "run_bench",
+    "run_from_args",
     "write_outputs",
 ]
 
@@ -72,14 +96,51 @@ METRICS = ("min_gap", "min_accel", "final_gap", "rms_jerk")
 """Closed-loop metrics compared against the do-mpc reference."""
 
 METRIC_TOL = 1e-3
-"""Largest accepted difference of each metric from the reference run [m, m/s^2, m/s^3].
+"""Largest accepted difference of each closed-loop metric from the reference run [m, m/s^2, m/s^3].
 
-Both sides solve the same problem each step (IPOPT to 1e-8; the QP backends to
-1e-6 or better, OSQP polished to its active set), so plans agree to ~1e-6 and
-the stable closed loop does not amplify that; 1e-3 leaves three orders of
-margin for that and is still ten times finer than the centimetre resolution
-at which the metrics are read. A violation is reported, not hidden.
+Both sides solve the same problem each step, and the stable closed loop
+damps most differences, but not all: where the plan stops the follower
+(``v_1 = 0`` active) the plant's standstill event is decided by the sign of
+a ~1e-8 solver residual. Measured on stop_and_go at N = 10 (IPOPT's planned
+``v_1 = -1.0e-8`` against Clarabel's ``+9.2e-11``, first jerks 2e-6 apart on
+the same observation): one step of 0.047 m/s^2 in the realised
+acceleration, 6.2e-4 m/s^3 in rms_jerk. 1e-3 covers that, is ten times
+finer than the centimetre resolution at which the metrics are read, and
+the open-loop check (:data:`OPEN_LOOP_TOL`) tells such loop sensitivity
+apart from a different answer. A violation is reported, not hidden.
 """
+
+OPEN_LOOP_TOL = 1e-3
+"""Per-step tolerance of |commanded jerk - reference's| on the same observation [m/s^3].
+
+1e-4 m/s^2 of acceleration over one 0.1 s step. Measured on stop_and_go at
+N = 10 against do-mpc (IPOPT, tol 1e-8): DAQP 3.5e-5, Clarabel 1.9e-4
+(qpsolvers' default tolerances; the first jerk is only weighted by
+``w_u h``, so a 1e-8 objective gap allows ~1e-4 in it), mpc-qp's OSQP 2.1e-2
+with one polish refinement pass (``polish_refine_iter = 1``: OSQP accepts a
+polished point that merely improves on the eps = 1e-2 ADMM point; 3e-4 left in
+the initial-state rows) and 7.9e-4 with three (a degenerate standstill step
+where polishing fails and the 1e-6 re-solve is kept).
+
+The open-loop check passes when at most :data:`OPEN_LOOP_OVER_FRACTION` of
+the steps exceed this and none exceeds :data:`OPEN_LOOP_MAX`.
+"""
+
+OPEN_LOOP_OVER_FRACTION = 0.01
+"""Fraction of the steps (rounded down) that may exceed :data:`OPEN_LOOP_TOL`.
+
+For isolated degenerate steps: at standstill behind a stopped leader, with
+the gap a few mm short, ``v >= 0`` binds with a tiny multiplier and the
+objective is flat in the jerk, so interior-point solvers stop ``mu /
+lambda`` away from the bound. Measured on leader_brake at N = 25: mpc-nlp
+(IPOPT without bound relaxation) and do-mpc (IPOPT's default relaxation)
+command 1.03e-2 and 1.2e-5 m/s^3 on the same observation (3 of 600 steps
+above 1e-3; planned speeds below 5e-5 m/s). A systematic inaccuracy shows
+on many steps (mpc-qp's OSQP with one polish refinement: 22 of 600 steps).
+"""
+
+OPEN_LOOP_MAX = 5e-2
+"""No step may differ by more than this [m/s^3] (5e-3 m/s^2 over one step)."""
 
 DOMPC = "do-mpc"
 DOMPC_EXACT = "do-mpc (exact S)"
@@ -111,6 +172,9 @@ class BenchSettings:
         Timed solves per problem (after the first).
     seed : int
         Random seed of the batch.
+    open_loop : bool
+        Also run the open-loop check (one more untimed closed-loop run of every
+        checked MPC, with its reference stepped on the same observations).
     """
 
     horizons: tuple[int, ...] = (10, 25, 50, 100)
@@ -123,6 +187,7 @@ class BenchSettings:
     collocation_problems: tuple[str, ...] = ("paper_approach.toml", "hard_approach.toml")
     collocation_repeats: int = 5
     seed: int = 0
+    open_loop: bool = True
 
     @classmethod
     def short(cls) -> BenchSettings:
@@ -225,6 +290,85 @@ def _agreement(run: dict[str, Any], ref: dict[str, Any]) -> dict[str, Any]:
         diffs[k] = abs(float(a) - float(b)) if a is not None and b is not None else math.inf
     worst = max(diffs.values())
     return {"max_abs_diff": worst, "diffs": diffs, "ok": bool(worst <= METRIC_TOL), "tolerance": METRIC_TOL}
+
+
+class _Shadowed(Controller):
+    """Drives the loop with ``primary`` and steps ``reference`` on every same observation."""
+
+    def __init__(self, primary: Controller, reference: Controller) -> None:
+        super().__init__(primary.config)
+        self.name = getattr(primary, "name", "primary")
+        self.primary = primary
+        self.reference = reference
+        self.t: list[float] = []
+        self.jerk: list[float] = []
+        self.ref_jerk: list[float] = []
+        self.fallback: list[bool] = []
+
+    def reset(self, obs: Observation) -> None:
+        self.primary.reset(obs)
+        self.reference.reset(obs)
+
+    def step(self, obs: Observation) -> Command:
+        cmd = self.primary.step(obs)
+        ref = self.reference.step(obs)
+        self.t.append(obs.t)
+        self.jerk.append(math.nan if cmd.jerk is None else float(cmd.jerk))
+        self.ref_jerk.append(math.nan if ref.jerk is None else float(ref.jerk))
+        self.fallback.append(bool(cmd.fallback or ref.fallback))
+        return cmd
+
+    def __getattr__(self, name: str) -> Any:  # failures, fallbacks, ... of the primary
+        if name == "primary":
+            raise AttributeError(name)
+        return getattr(self.primary, name)
+
+
+def open_loop_agreement(spec: ControllerSpec, reference: ControllerSpec, sc: Scenario) -> dict[str, Any]:
+    """The commanded jerks of ``spec`` and of ``reference`` on the same observations.
+
+    ``spec``'s controller runs ``sc`` in closed loop; every step the same
+    observation is also given to a ``reference`` controller (which keeps its own
+    warm start and previous plan, built from those observations), and the two
+    commands are compared. The difference is then that of the two solvers on one
+    problem, not how the loop propagates it.
+
+    Returns
+    -------
+    dict
+        ``max_abs_diff``, ``p99_abs_diff``, ``median_abs_diff`` [m/s^3], ``t_max``
+        (time of the largest), ``steps``, ``over_tol`` (steps above
+        :data:`OPEN_LOOP_TOL`), ``first_over_t`` (or None), ``fallback_steps``
+        (steps where either side used its fallback), ``ok`` (at most ``allowed_over``
+        steps above ``tolerance`` and none above ``max_tolerance``), ``tolerance``,
+        ``allowed_over`` and ``max_tolerance``.
+    """
+    from .simulate import simulate
+
+    sh = _Shadowed(spec.build(sc.config), reference.build(sc.config))
+    simulate(sc, sh)
+    d = np.abs(np.asarray(sh.jerk) - np.asarray(sh.ref_jerk))
+    d = np.where(np.isfinite(d), d, math.inf)
+    if d.size == 0:
+        return {"max_abs_diff": math.inf, "p99_abs_diff": math.inf, "median_abs_diff": math.inf, "t_max": None,
+                "steps": 0, "over_tol": 0, "first_over_t": None, "fallback_steps": 0, "ok": False,
+                "tolerance": OPEN_LOOP_TOL, "allowed_over": 0, "max_tolerance": OPEN_LOOP_MAX}
+    over = np.flatnonzero(d > OPEN_LOOP_TOL)
+    worst = float(d.max())
+    return {
+        "max_abs_diff": worst,
+        "p99_abs_diff": float(np.percentile(d, 99)),
+        "median_abs_diff": float(np.median(d)),
+        "t_max": float(sh.t[int(np.argmax(d))]),
+        "steps": int(d.size),
+        "over_tol": int(over.size),
+        "first_over_t": float(sh.t[int(over[0])]) if over.size else None,
+        "fallback_steps": int(np.count_nonzero(sh.fallback)),
+        "ok": bool(over.size <= int(OPEN_LOOP_OVER_FRACTION * d.size) and worst <= OPEN_LOOP_MAX),
+        "tolerance": OPEN_LOOP_TOL,
+        "allowed_over": int(OPEN_LOOP_OVER_FRACTION * d.size),
+        "max_tolerance": OPEN_LOOP_MAX,
+    }
 
 
 def batch_throughput(n: int = 1_000_000, repeats: int = 5, seed: int = 0) -> dict[str, Any]:
@@ -365,16 +509,34 @@ def run_bench(settings: BenchSettings | None = None,
                 if progress is not None:
                     progress(f"{sc.name} N={N} {spec.label}: median {row['median_s'] * 1e3:.3f} ms")
             ref_t = rows[DOMPC]["median_s"]
+            by_label = {spec.label: spec for spec in specs}
             for spec in specs:
                 row = rows[spec.label]
                 row["ratio_vs_dompc"] = row["median_s"] / ref_t if ref_t > 0 else math.nan
                 if spec.reference is not None:
-                    row["agreement"] = _agreement(row, rows[spec.reference])
+                    ag = row["agreement"] = _agreement(row, rows[spec.reference])
+                    ol = row["open_loop"] = (open_loop_agreement(spec, by_label[spec.reference], sc)
+                                             if s.open_loop else None)
                     row["reference"] = spec.reference
-                    if not row["agreement"]["ok"]:
+                    if ol is not None and not ol["ok"]:
+                        first = ol["first_over_t"]
                         rep.mismatches.append(
-                            f"{sc.name} N={N} {spec.label} vs {spec.reference}: max metric difference "
-                            f"{row['agreement']['max_abs_diff']:.3g} > {METRIC_TOL:g} ({row['agreement']['diffs']})")
+                            f"{sc.name} N={N} {spec.label} vs {spec.reference}: open loop, commanded jerk differs "
+                            f"on the same observation by more than {OPEN_LOOP_TOL:g} m/s^3 on {ol['over_tol']} of "
+                            f"{ol['steps']} steps (allowed {ol['allowed_over']}; first at t = "
+                            f"{first if first is None else round(first, 1)} s), by up to {ol['max_abs_diff']:.3g} "
+                            f"(t = {ol['t_max']:.1f} s; allowed {OPEN_LOOP_MAX:g})")
+                    if not ag["ok"]:
+                        why = ("open loop not checked" if ol is None else
+                               "open loop agrees: the closed loop amplifies solver-level differences"
+                               if ol["ok"] else "open loop differs too")
+                        rep.mismatches.append(
+                            f"{sc.name} N={N} {spec.label} vs {spec.reference}: closed loop, max metric difference "
+                            f"{ag['max_abs_diff']:.3g} > {METRIC_TOL:g} ({ag['diffs']}); {why}")
+                    if progress is not None:
+                        olt = "not checked" if ol is None else f"{ol['max_abs_diff']:.2g}"
+                        progress(f"{sc.name} N={N} {spec.label} vs {spec.reference}: open-loop max |d jerk| "
+                                 f"{olt}, closed-loop max |d metric| {ag['max_abs_diff']:.2g}")
                 rep.closed_loop.append(row)
     rep.batch = batch_throughput(s.batch_size, s.batch_repeats, s.seed)
     rep.collocation = collocation_times(s.collocation_problems, s.collocation_repeats)
@@ -419,17 +581,25 @@ def markdown_report(report: dict[str, Any]) -> str:
                 cells.append("" if r is None else f"{_ms(r['p95_s'])} / {_ms(r['max_s'])}")
             lines.append(f"| {lab} | " + " | ".join(cells) + " |")
         lines.append("")
-    lines.append(f"### Behaviour agreement (|metric difference| to the reference, tolerance {METRIC_TOL:g})")
+    lines.append(f"### Behaviour agreement with the reference: open loop (|commanded jerk difference| on the "
+                 f"same observations [m/s^3]: at most {OPEN_LOOP_OVER_FRACTION:.0%} of the steps above "
+                 f"{OPEN_LOOP_TOL:g}, none above {OPEN_LOOP_MAX:g}) and closed loop (|metric difference|, "
+                 f"tolerance {METRIC_TOL:g})")
     lines.append("")
-    lines.append("| scenario | N | controller | reference | " + " | ".join(METRICS) + " | ok |")
-    lines.append("|---|---:|---|---|" + "---:|" * len(METRICS) + "---|")
+    lines.append(f"| scenario | N | controller | reference | open-loop max | p99 | steps > {OPEN_LOOP_TOL:g} | ok | "
+                 + " | ".join(METRICS) + " | ok |")
+    lines.append("|---|---:|---|---|---:|---:|---:|---|" + "---:|" * len(METRICS) + "---|")
     for r in rows:
         ag = r.get("agreement")
         if ag is None:
             continue
+        ol = r.get("open_loop")
+        ol_cells = ("- | - | - | -" if ol is None else
+                    f"{ol['max_abs_diff']:.1e} | {ol['p99_abs_diff']:.1e} | {ol['over_tol']} | "
+                    f"{'yes' if ol['ok'] else '**NO**'}")
         diff_cells = " | ".join(f"{ag['diffs'][k]:.1e}" for k in METRICS)
-        lines.append(f"| {r['scenario']} | {r['N']} | {r['controller']} | {r['reference']} | {diff_cells} | "
-                     f"{'yes' if ag['ok'] else '**NO**'} |")
+        lines.append(f"| {r['scenario']} | {r['N']} | {r['controller']} | {r['reference']} | {ol_cells} | "
+                     f"{diff_cells} | {'yes' if ag['ok'] else '**NO**'} |")
     lines.append("")
     lines.append("### Reference metrics (do-mpc)")
     lines.append("")
@@ -454,7 +624,7 @@ def markdown_report(report: dict[str, Any]) -> str:
         lines.append("")
         lines += [f"* {x}" for x in report["mismatches"]]
     else:
-        lines.append("All compared controllers agree with their do-mpc reference within the tolerance.")
+        lines.append("All compared controllers agree with their do-mpc reference within the tolerances.")
     lines.append("")
     return "\n".join(lines)
 
@@ -512,3 +682,56 @@ def write_outputs(report: dict[str, Any], out_dir: str | Path) -> dict[str, Path
     paths["json"].write_text(json.dumps(clean(report), indent=2))
     _plot(report, paths["plot"])
     return paths
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> argparse.ArgumentParser:
+    """Add the benchmark's options (``--short``, ``--out``, ``--repeats``) to ``parser``.
+
+    Shared by ``mpc-acc bench`` and ``scripts/bench.py``.
+    """
+    parser.add_argument("--short", action="store_true", help="a few seconds of closed loop, N = 10 only (CI)")
+    parser.add_argument("--out", default="bench-out", help="output directory (default: bench-out)")
+    parser.add_argument("--repeats", type=int, default=None,
+                        help="timed repeats of every closed-loop run (integer >= 1; default: 3, 1 with --short)")
+    return parser
+
+
+def run_from_args(args: argparse.Namespace) -> int:
+    """Run the benchmark for parsed :func:`add_arguments` options; write and print the report.
+
+    Returns
+    -------
+    int
+        1 if a behaviour check failed (a mismatch), else 0.
+
+    Raises
+    ------
+    InputError
+        If ``--repeats`` is below 1.
+    """
+    settings = BenchSettings.short() if args.short else BenchSettings()
+    if args.repeats is not None:
+        if args.repeats < 1:
+            raise InputError(f"--repeats = {args.repeats} out of range (allowed: integer >= 1)")
+        settings = replace(settings, repeats=args.repeats)
+    report = run_bench(settings, progress=lambda line: print(line, file=sys.stderr, flush=True))
+    paths = write_outputs(report, args.out)
+    print(markdown_report(report))
+    for kind, path in paths.items():
+        print(f"{kind}: {path}", file=sys.stderr)
+    return 1 if report["mismatches"] else 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    """``python scripts/bench.py [--short] [--out DIR] [--repeats N]``; returns the exit status.
+
+    0 when every behaviour check passed, 1 on a mismatch, 2 for bad arguments.
+    """
+    parser = add_arguments(argparse.ArgumentParser(
+        prog="bench.py", description="Benchmark the controllers' per-step cost against do-mpc."))
+    args = parser.parse_args(argv)
+    try:
+        return run_from_args(args)
+    except InputError as exc:
+        print(f"{parser.prog}: error: {exc}", file=sys.stderr)
+        return 2

@@ -2,7 +2,8 @@
 
 Exit status: 0 success; 2 bad input (a one-line message, no traceback);
 3 the solver did not converge or a verification failed (the result is still
-printed); 130 interrupted.
+printed); 130 interrupted. ``mpc-acc bench`` exits with 1 when a behaviour
+check against do-mpc failed (the report is still written).
 """
 
 from __future__ import annotations
@@ -67,7 +68,19 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--out", default="reproduction", help="output folder (default: reproduction)")
     r.add_argument("--dt", type=float, default=0.01, help="step of the GM simulation [s]")
     r.add_argument("--json", action="store_true", help="print one JSON object")
+    from .bench import add_arguments as add_bench_arguments
+
+    add_bench_arguments(sub.add_parser(
+        "bench", help="time the controllers against do-mpc, after checking they agree with it",
+        description="Time every controller against the do-mpc reference (exit status 1 if a behaviour "
+                    "check failed); writes bench.md, bench.json and bench.png."))
     return p
+
+
+def _cmd_bench(args: argparse.Namespace) -> int:
+    from .bench import run_from_args
+
+    return run_from_args(args)
 
 
 def _cmd_reproduce(args: argparse.Namespace) -> int:
@@ -247,6 +260,8 @@ def main(argv: Sequence[str] | None = None) -> int:
             return _cmd_simulate(args)
         if args.command == "reproduce":
             return _cmd_reproduce(args)
+        if args.command == "bench":
+            return _cmd_bench(args)
     except InputError as exc:
         print(f"mpc-acc: error: {exc}", file=sys.stderr)
         return EXIT_INPUT

@@ -10,6 +10,7 @@ import pytest
 
 pytest.importorskip("do_mpc")
 
+from mpc_acc import cli
 from mpc_acc.bench import BenchSettings, run_bench, write_outputs
 from mpc_acc.controllers import ControllerConfig, Observation
 from mpc_acc.controllers.dompc_ref import DoMpcController
@@ -51,6 +52,8 @@ def test_short_bench_writes_its_outputs(tmp_path):
     assert {"minjerk", "mpc-qp osqp", "mpc-nlp", "do-mpc", "do-mpc (exact S)"} <= labels
     assert all(r["N"] == 10 and r["samples"] > 0 for r in data["closed_loop"])
     assert data["mismatches"] == []
+    checked = [r for r in data["closed_loop"] if r.get("reference")]
+    assert checked and all(r["open_loop"]["ok"] and r["open_loop"]["steps"] > 0 for r in checked)
     assert data["batch"]["approaches_per_s"] > 0
     assert set(data["collocation"]) == {"paper_approach", "hard_approach"}
     md = paths["markdown"].read_text()
@@ -98,3 +101,43 @@ def test_unknown_option_is_a_parameter_error():
         DoMpcController(replace(CFG, options={"nope": 1.0}))
     with pytest.raises(ParameterError, match="headway"):
         DoMpcController(replace(CFG, options={"headway": "quadratic"}))
+
+
+def test_cli_bench_short_writes_finite_outputs(tmp_path, capsys):
+    out = tmp_path / "bench"
+    status = cli.main(["bench", "--short", "--out", str(out)])
+    assert status == 0
+    for name in ("bench.md", "bench.json", "bench.png"):
+        assert (out / name).stat().st_size > 0
+    text = (out / "bench.json").read_text()
+    assert "NaN" not in text and "Infinity" not in text
+    data = json.loads(text)  # strict JSON: no NaN / Infinity tokens
+    assert data["settings"]["horizons"] == [10] and data["mismatches"] == []
+    assert "Behaviour agreement" in capsys.readouterr().out
+
+
+def test_cli_bench_rejects_bad_arguments(tmp_path, capsys):
+    assert cli.main(["bench", "--repeats", "0", "--out", str(tmp_path / "x")]) == 2
+    assert "--repeats" in capsys.readouterr().err
+    assert not (tmp_path / "x").exists()
+    with pytest.raises(SystemExit) as exc:
+        cli.main(["bench", "--no-such-option"])
+    assert exc.value.code == 2
+
+
+def test_leader_stopping_at_the_horizon_end_is_the_same_qp():
+    # stop_and_go at N = 10, t = 14 s: the leader (2 m/s, -2 m/s^2) stops exactly at T = N dt = 1 s.
+    # Its predicted acceleration jumps from a_l to 0 there, so the stage-end times must be mpc-qp's
+    # own (a cumulative sum of the stage lengths: 0.9999999999999999 s), not dt * N = 1.0 s: with
+    # the latter do-mpc's terminal stage tracked a = 0 instead of -2 and the first jerk differed by
+    # 1.2 m/s^3.
+    obs = Observation(t=14.0, v=4.105426290198868, a=-1.790164148432888, gap=10.12239606336371, v_l=2.0, a_l=-2.0)
+    q = MpcQpController(replace(CFG, solver="clarabel", options={"t_arrival_max": 0.0}))
+    q.reset(obs)
+    cq = q.step(obs)
+    d = DoMpcController(CFG)
+    d.reset(obs)
+    cd = d.step(obs)
+    assert cq.solver_ok and cd.solver_ok
+    assert abs(cd.jerk - cq.jerk) <= 1e-5
+    np.testing.assert_allclose(d.last_plan["a"], q._last_plan.a, atol=1e-5, rtol=0.0)

@@ -20,7 +20,13 @@ The time-varying parameters of stage ``k`` carry the leader prediction (its
 displacement ``dx_l`` over the stage, ``v_l`` and ``a_l`` at the stage end,
 from :func:`~mpc_acc.controllers.mpc_qp.leader_prediction` with mpc-qp's
 ``leader_accel_time``), the tracking weights, the acceleration and jerk
-bounds and ``v_set``.
+bounds and ``v_set``. The stage lengths and stage-end times are mpc-qp's own
+floating-point grid (its first stage ``dt``, the others ``(N dt - dt)/(N - 1)``,
+times their cumulative sum), because the prediction is discontinuous where
+a braking leader stops and that stop falls on a stage end every step of its
+last ``N dt`` of braking at 10 Hz: with ``k dt`` instead (1e-16 s apart) the
+stage tracks ``a_l = 0`` instead of the braking ``a_l`` (measured: 1.2 m/s^3
+in the first jerk at stop_and_go's t = 14 s, N = 10).
 
 Every term of mpc-qp's QP is attached to the *stage-end* state ``x_{k+1}``;
 do-mpc evaluates ``lterm`` and ``set_nl_cons`` at ``(x_k, u_k, tvp_k)``, so
@@ -271,7 +277,17 @@ class DoMpcController(Controller):
         ft = self._tvp.f
         self._itvp = {name: np.asarray(ft["_tvp", :N, name], dtype=np.intp) for name in _TVP}
         self._tvp_vals = np.zeros(self._tvp.shape[0])
-        self._tk: FloatArray = h * np.arange(N + 1, dtype=np.float64)
+        # The stage grid exactly as mpc-qp builds it in regulation mode (its _stage_lengths
+        # over T_h = N dt, then a cumulative sum), not h * arange(N + 1): the two differ by
+        # rounding (1e-16 s), and the leader prediction is discontinuous in time where a
+        # braking leader stops (its acceleration a_l jumps to 0 at t_stop). When t_stop falls
+        # on a stage end, which it does every step of the leader's last second of braking at
+        # 10 Hz, the rounding decides whether that stage's target is a_l or 0: measured on
+        # stop_and_go at N = 10, step 140 (t_stop = 1.0 = T), a first-jerk difference of 1.2 m/s^3
+        # against mpc-qp and 5e-3 m/s^2 in the closed-loop min_accel.
+        self._hs: FloatArray = np.full(N, (N * h - h) / (N - 1))
+        self._hs[0] = h
+        self._tk: FloatArray = np.concatenate(([0.0], np.cumsum(self._hs)))
 
     # -------------------------------------------------------------- interface
 
@@ -296,7 +312,7 @@ class DoMpcController(Controller):
         """Fill the tvp vector for this observation (the same data mpc-qp's QP gets)."""
         cfg, o, N = self.config, self._opt, self._N
         tk = self._tk
-        hs = np.full(N, cfg.dt)
+        hs = self._hs.copy()
         vals = self._tvp_vals
 
         def put(name: str, val: npt.ArrayLike) -> None:

@@ -114,8 +114,10 @@ one control step ``dt``, the other N-1 share the rest of the horizon).
 
 OSQP: ``eps`` (1e-2, ADMM tolerance of the warm-started instance before
 polishing; polishing makes the result exact for the detected active set),
-``polish`` (1), ``polish_refine_iter`` (1), ``eps_retry`` (1e-6, re-solve when
-polishing fails; the eps-accurate point is kept should that not converge),
+``polish`` (1), ``polish_refine_iter`` (1; OSQP's default 3 measured worse on the
+approach plans: 4e-5 m against 7e-9 m from the exact solve), ``eps_retry`` (1e-6, re-solve
+when polishing fails; the eps-accurate point is kept should that not converge and
+not reduce the residuals),
 ``osqp_scaling`` (1 Ruiz pass for the fast instance; the robust one, used for
 cold starts and when the fast one fails, has 10 and eps <= 1e-3),
 ``max_iter`` (20000), ``rho`` (0.1), ``sigma`` (1e-6), ``alpha`` (1.6),
@@ -157,6 +159,10 @@ except ImportError:  # pragma: no cover
 _FOREIGN_OPTIONS = frozenset({"shield", "gm", "helly", "idm"})
 
 # Fallback braking law when the profile has no finite limit ("none").
+
+# OSQP settings of the cold qpsolvers backend (``solver = "osqp-qpsolvers"``); see _solve_qpsolvers.
+_QPSOLVERS_OSQP: dict[str, Any] = {"eps_abs": 1e-5, "eps_rel": 1e-5, "max_iter": 1_000_000, "polishing": True,
+                                   "polish_refine_iter": 10, "sigma": 1e-9, "scaling": 1}
 
 _DEFAULTS: dict[str, float] = {
     "w_u": 1.0,
@@ -1263,13 +1269,19 @@ class MpcQpController(Controller):
             it += its
             if self._eps_set[which] and sv in (1, 2) and spol != 1:
                 # Polishing failed: the ADMM point is only eps-accurate; tighten and continue
-                # from it. Should that not converge, the eps-accurate point is still used.
+                # from it. OSQP's solve() does not reset its info (only the data updates and
+                # setup do), so a retry that runs into max_iter still reports the first
+                # solve's "solved": it is judged by its iterations and residuals instead. Not
+                # converged, it is kept only if it reduced both residuals, else the
+                # eps-accurate point is used.
                 eps = self._opt["eps_retry"]
+                res0 = (core.info.prim_res, core.info.dual_res)
                 solver.update_settings(eps_abs=eps, eps_rel=eps)
                 retry = self._osqp_solve(which)
                 solver.update_settings(eps_abs=self._eps_set[which], eps_rel=self._eps_set[which])
                 it += retry[2]
-                if retry[0] in (1, 2):
+                converged = retry[0] in (1, 2) and retry[2] < int(self._opt["max_iter"])
+                if converged or (core.info.prim_res <= res0[0] and core.info.dual_res <= res0[1]):
                     sv, status, its, spol, xs, ys = retry
             elapsed += time.perf_counter() - t1
             # 1 = solved; 2 = solved inaccurate (max_iter hit but residuals acceptable).
@@ -1305,8 +1317,15 @@ class MpcQpController(Controller):
         prob = qpsolvers.Problem(Pfull, self._q.copy(), G, hvec, sp.csc_matrix(A[eq]), lb[eq].copy())
         kwargs: dict[str, Any] = {}
         if self._qp_name == "osqp":
-            kwargs = {"eps_abs": self._opt["eps_retry"], "eps_rel": self._opt["eps_retry"], "polishing": True,
-                      "max_iter": int(self._opt["max_iter"])}
+            # Cold ADMM on these QPs (every jerk at its bound, or v >= 0 binding at standstill,
+            # with multipliers up to 6e4 from the N = 10 terminal weights) needs up to ~1e5
+            # iterations; with eps 1e-6 and max_iter 20000, 78 of 600 stop_and_go steps at
+            # N = 10 ended "max iterations" or "solved inaccurate", which qpsolvers reports as
+            # not found (fallback: 0.38 m/s^2 in min_accel). One Ruiz pass, eps 1e-5 and
+            # max_iter 1e6 terminate on all of them (at most ~1.2e5 iterations measured);
+            # polishing with sigma 1e-9 and 10 refinement passes then makes the point exact
+            # for its active set.
+            kwargs = dict(_QPSOLVERS_OSQP)
         t1 = time.perf_counter()
         sol = qpsolvers.solve_problem(prob, solver=self._qp_name, **kwargs)
         elapsed = time.perf_counter() - t1
