@@ -75,6 +75,8 @@ __all__ = [
     "OPEN_LOOP_MAX",
     "OPEN_LOOP_OVER_FRACTION",
     "OPEN_LOOP_TOL",
+    "PATHS",
+    "PATH_SCENARIOS",
     "BenchSettings",
     "ControllerSpec",
     "add_arguments",
@@ -87,6 +89,7 @@ __all__ = [
     "open_loop_agreement",
     "run_bench",
     "run_from_args",
+    "solve_paths",
     "write_outputs",
 ]
 
@@ -175,6 +178,9 @@ class BenchSettings:
     open_loop : bool
         Also run the open-loop check (one more untimed closed-loop run of every
         checked MPC, with its reference stepped on the same observations).
+    path_duration : float or None
+        Length of the runs of the solve-path report (:func:`solve_paths`); None:
+        each scenario's own.
     """
 
     horizons: tuple[int, ...] = (10, 25, 50, 100)
@@ -188,12 +194,13 @@ class BenchSettings:
     collocation_repeats: int = 5
     seed: int = 0
     open_loop: bool = True
+    path_duration: float | None = None
 
     @classmethod
     def short(cls) -> BenchSettings:
         """A few seconds of closed loop at N = 10 only (for CI)."""
         return cls(horizons=(10,), duration=2.0, repeats=1, warmup_steps=2, batch_size=10_000, batch_repeats=2,
-                   collocation_repeats=1)
+                   collocation_repeats=1, path_duration=5.0)
 
 
 @dataclass(frozen=True)
@@ -238,7 +245,9 @@ def controller_specs() -> list[ControllerSpec]:
     ]
     for s in sorted(qpsolvers.available_solvers):
         solver = "osqp-qpsolvers" if s == "osqp" else s
-        specs.append(ControllerSpec(f"mpc-qp qpsolvers:{s}", mk("mpc-qp", solver, t_arrival_max=0.0), DOMPC))
+        # One timed repeat: cold solves, 10-1000x slower than the direct path, which vary little.
+        specs.append(ControllerSpec(f"mpc-qp qpsolvers:{s}", mk("mpc-qp", solver, t_arrival_max=0.0), DOMPC,
+                                    repeats=1))
     nlp_w = NlpWeights(regulation_gain=10.0, slack=(1.0, 1.0), vset_slack=(1.0, 1.0))
     specs += [
         ControllerSpec("mpc-nlp", mk("mpc-nlp", "ipopt", engage_dv=1e3, weights=nlp_w), DOMPC_EXACT),
@@ -371,6 +380,45 @@ def open_loop_agreement(spec: ControllerSpec, reference: ControllerSpec, sc: Sce
     }
 
 
+PATH_SCENARIOS = ("closed_loop_approach.toml", "leader_brake.toml", "stop_and_go.toml", "sine_leader.toml",
+                  "cut_in.toml", "udds.toml", "us06.toml", "real_trip.toml")
+"""The shipped closed-loop scenarios of the solve-path report."""
+
+PATHS = ("solved (closed form)", "solved (banded KKT)", "solved (cached KKT)", "solved")
+"""mpc-qp's solve paths, fastest first (``"solved"``: OSQP)."""
+
+
+def solve_paths(scenarios: tuple[str, ...] = PATH_SCENARIOS, duration: float | None = None) -> list[dict[str, Any]]:
+    """How often each mpc-qp solve path answers, per shipped scenario, as users run it.
+
+    mpc-qp with its defaults (approaches engaged, N from the file, the safety
+    shield on, as :func:`~mpc_acc.controllers.make_controller` builds it), the
+    whole scenario unless ``duration`` is given. Every step's solver status is
+    counted (``SimResult.solver["statuses"]``).
+
+    Returns
+    -------
+    list of dict
+        Per scenario: ``scenario``, ``steps``, ``counts`` (status -> steps),
+        ``fast_path_share`` (closed-form steps / steps), ``median_step_s``,
+        ``collisions``, ``fallbacks``.
+    """
+    from .simulate import simulate
+
+    out = []
+    for name in scenarios:
+        path = Path(name) if Path(name).is_absolute() else PROBLEMS / name
+        sc = load_scenario(path, [f"simulation.duration={duration:g}"] if duration else [])
+        res = simulate(sc, make_controller("mpc-qp", sc.config))
+        counts = res.solver["statuses"]
+        steps = int(res.solver["steps"])
+        out.append({"scenario": sc.name, "steps": steps, "counts": counts,
+                    "fast_path_share": counts.get(PATHS[0], 0) / steps if steps else 0.0,
+                    "median_step_s": res.solver["median_step_s"], "collisions": int(res.collision),
+                    "fallbacks": int(res.solver["fallbacks"])})
+    return out
+
+
 def batch_throughput(n: int = 1_000_000, repeats: int = 5, seed: int = 0) -> dict[str, Any]:
     """Closed-form approaches per second (coefficients + one evaluation each).
 
@@ -471,6 +519,7 @@ class _Report:
     closed_loop: list[dict[str, Any]] = field(default_factory=list)
     batch: dict[str, Any] = field(default_factory=dict)
     collocation: dict[str, Any] = field(default_factory=dict)
+    paths: list[dict[str, Any]] = field(default_factory=list)
     mismatches: list[str] = field(default_factory=list)
     wall_s: float = 0.0
 
@@ -492,7 +541,7 @@ def run_bench(settings: BenchSettings | None = None,
         JSON-ready: ``settings``, ``machine``, ``closed_loop`` (one row per
         scenario, N and controller: step-time stats, metrics, ``ratio_vs_dompc``
         and ``agreement`` with its reference), ``batch``, ``collocation``,
-        ``mismatches``, ``wall_s``.
+        ``paths`` (:func:`solve_paths`), ``mismatches``, ``wall_s``.
     """
     s = settings or BenchSettings()
     t_start = time.perf_counter()
@@ -538,6 +587,7 @@ def run_bench(settings: BenchSettings | None = None,
                         progress(f"{sc.name} N={N} {spec.label} vs {spec.reference}: open-loop max |d jerk| "
                                  f"{olt}, closed-loop max |d metric| {ag['max_abs_diff']:.2g}")
                 rep.closed_loop.append(row)
+    rep.paths = solve_paths(duration=s.path_duration)
     rep.batch = batch_throughput(s.batch_size, s.batch_repeats, s.seed)
     rep.collocation = collocation_times(s.collocation_problems, s.collocation_repeats)
     rep.wall_s = time.perf_counter() - t_start
@@ -619,6 +669,19 @@ def markdown_report(report: dict[str, Any]) -> str:
     for name, c in report["collocation"].items():
         lines.append(f"| {name} | {c['first_s'] * 1e3:.1f} | {c['median_s'] * 1e3:.1f} |")
     lines.append("")
+    if report.get("paths"):
+        lines.append("### mpc-qp solve paths on the shipped scenarios (defaults, shield on)")
+        lines.append("")
+        lines.append("| scenario | steps | closed form | banded KKT | cached KKT | OSQP | other | median step [ms] |")
+        lines.append("|---|---:|---:|---:|---:|---:|---:|---:|")
+        for r in report["paths"]:
+            counts: dict[str, int] = dict(r["counts"])
+            by_path = [counts.pop(k, 0) for k in PATHS]
+            other = sum(counts.values())
+            pct = [f"{cnt} ({100.0 * cnt / max(r['steps'], 1):.0f}%)" for cnt in by_path]
+            lines.append(f"| {r['scenario']} | {r['steps']} | {' | '.join(pct)} | {other} | "
+                         f"{_ms(r['median_step_s'])} |")
+        lines.append("")
     if report["mismatches"]:
         lines.append("**Behaviour mismatches:**")
         lines.append("")

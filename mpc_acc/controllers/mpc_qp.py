@@ -100,7 +100,7 @@ solve of the KKT system of the last active set of the acceleration, speed and je
 bounds, ordered stage by stage so that it is banded; LAPACK's gbtrf factorises it in
 time linear in N, the factors are kept while the grid, P and the active set stay the
 same (a step of steady following is then two banded triangular solves), and up to
-``banded_iter`` (3) primal-dual active-set updates follow a rejected candidate; accepted
+``banded_iter`` (6) primal-dual active-set updates follow a rejected candidate; accepted
 only if it is the QP's optimum; counted by ``banded_hits``), ``fast_path`` (1: during
 an approach, when the arrival is the horizon end, the closed-form optimum of the
 terminal regulator, :mod:`~mpc_acc.controllers.fastpath`, is used without any solver
@@ -196,7 +196,7 @@ _DEFAULTS: dict[str, float] = {
     "polish_refine_iter": 1.0,
     "kkt_cache": 1.0,
     "banded": 1.0,
-    "banded_iter": 3.0,
+    "banded_iter": 6.0,
     "fast_path": 1.0,
     "regulate_inside": 1.0,
 }
