@@ -113,17 +113,21 @@ the open-loop check (:data:`OPEN_LOOP_TOL`) tells such loop sensitivity
 apart from a different answer. A violation is reported, not hidden.
 """
 
-OPEN_LOOP_TOL = 1e-3
+OPEN_LOOP_TOL = 1e-2
 """Per-step tolerance of |commanded jerk - reference's| on the same observation [m/s^3].
 
-1e-4 m/s^2 of acceleration over one 0.1 s step. Measured on stop_and_go at
-N = 10 against do-mpc (IPOPT, tol 1e-8): DAQP 3.5e-5, Clarabel 1.9e-4
-(qpsolvers' default tolerances; the first jerk is only weighted by
-``w_u h``, so a 1e-8 objective gap allows ~1e-4 in it), mpc-qp's OSQP 2.1e-2
-with one polish refinement pass (``polish_refine_iter = 1``: OSQP accepts a
+1e-2 m/s^3 held over one 0.1 s step is :data:`METRIC_TOL` (1e-3 m/s^2) in the
+acceleration one step ahead: the closed-loop tolerance applied to a single
+step. A different problem or a failed solve shows as O(0.1..1) m/s^3 (a
+stage-end time 1e-16 s off where the leader stops: 1.2; OSQP through
+qpsolvers hitting max_iter: 5). Solver accuracy stays below it but is visible
+in the table (max and p99). Measured on stop_and_go at N = 10 against do-mpc
+(IPOPT, tol 1e-8): DAQP 3.5e-5, Clarabel 1.9e-4 (qpsolvers' defaults; the
+first jerk is only weighted by ``w_u h``, so a 1e-8 objective gap allows
+~1e-4 in it), proxqp 3.3e-3 (qpsolvers' defaults), mpc-qp's OSQP 2.1e-2 with
+one polish refinement pass (``polish_refine_iter = 1``: OSQP accepts a
 polished point that merely improves on the eps = 1e-2 ADMM point; 3e-4 left in
-the initial-state rows) and 7.9e-4 with three (a degenerate standstill step
-where polishing fails and the 1e-6 re-solve is kept).
+the initial-state rows) and 7.9e-4 with three.
 
 The open-loop check passes when at most :data:`OPEN_LOOP_OVER_FRACTION` of
 the steps exceed this and none exceeds :data:`OPEN_LOOP_MAX`.
@@ -137,13 +141,12 @@ the gap a few mm short, ``v >= 0`` binds with a tiny multiplier and the
 objective is flat in the jerk, so interior-point solvers stop ``mu /
 lambda`` away from the bound. Measured on leader_brake at N = 25: mpc-nlp
 (IPOPT without bound relaxation) and do-mpc (IPOPT's default relaxation)
-command 1.03e-2 and 1.2e-5 m/s^3 on the same observation (3 of 600 steps
-above 1e-3; planned speeds below 5e-5 m/s). A systematic inaccuracy shows
-on many steps (mpc-qp's OSQP with one polish refinement: 22 of 600 steps).
+command 1.03e-2 and 1.2e-5 m/s^3 on the same observation (planned speeds
+below 5e-5 m/s).
 """
 
-OPEN_LOOP_MAX = 5e-2
-"""No step may differ by more than this [m/s^3] (5e-3 m/s^2 over one step)."""
+OPEN_LOOP_MAX = 0.1
+"""No step may differ by more than this [m/s^3] (1e-2 m/s^2 over one step)."""
 
 DOMPC = "do-mpc"
 DOMPC_EXACT = "do-mpc (exact S)"
@@ -253,7 +256,7 @@ def controller_specs() -> list[ControllerSpec]:
         ControllerSpec("mpc-nlp", mk("mpc-nlp", "ipopt", engage_dv=1e3, weights=nlp_w), DOMPC_EXACT),
         ControllerSpec(DOMPC, lambda cfg: DoMpcController(_with_options(cfg, "ipopt"))),
         ControllerSpec(DOMPC_EXACT, lambda cfg: DoMpcController(
-            _with_options(cfg, "ipopt", headway="exact", leader_accel_time=math.inf)), repeats=1),
+            _with_options(cfg, "ipopt", headway="exact", leader_accel_time=math.inf, grid="mpc-nlp")), repeats=1),
     ]
     return specs
 

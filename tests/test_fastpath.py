@@ -170,7 +170,9 @@ APPROACHES = {
 }
 OPTIONS = {
     "default": {},  # banded exact solve of the empty active set
-    "osqp": {"banded": 0, "kkt_cache": 0, "eps": 1e-9, "eps_retry": 1e-10},  # polished OSQP only
+    # Polished OSQP only; one refinement pass is the most accurate on these approach QPs
+    # (6.6e-9 m against 7.6e-5 m with the default 3, which suits degenerate regulation QPs).
+    "osqp": {"banded": 0, "kkt_cache": 0, "fast_path": 0, "eps": 1e-9, "eps_retry": 1e-10, "polish_refine_iter": 1},
     "uniform": {"uniform_stages": 1},
     "slope-per-stage": {"slope_speed_step": 0},
     "weights": {"w_u": 2.5, "w_gap": 0.3, "w_v": 4.0, "w_a": 0.2, "terminal_gain": 300.0},

@@ -340,8 +340,9 @@ def test_cached_kkt_matches_qp_backends():
 
 def _tight_osqp(limits: str) -> MpcQpController:
     """OSQP alone (no direct path) at a tight tolerance: the reference of the direct paths."""
+    # One polish refinement pass: the most accurate on approach QPs (see test_fastpath).
     return MpcQpController(_cfg(limits, options={"banded": 0, "kkt_cache": 0, "fast_path": 0, "eps": 1e-9,
-                                                  "eps_retry": 1e-10}))
+                                                  "eps_retry": 1e-10, "polish_refine_iter": 1}))
 
 
 @pytest.mark.parametrize(("limits", "obs"), [
@@ -439,7 +440,7 @@ def test_closed_form_path_matches_qp_in_closed_loop(scenario):
     # succeeds: ~1e-6 measured, so 1e-5).
     exact = MpcQpController(replace(sc.config, options={"fast_path": 0, "kkt_cache": 0}))
     osqp = MpcQpController(replace(sc.config, options={"banded": 0, "kkt_cache": 0, "fast_path": 0, "eps": 1e-9,
-                                                       "eps_retry": 1e-10}))
+                                                       "eps_retry": 1e-10, "polish_refine_iter": 1}))
     n_exact = 0
     for obs, plan in seen[:: max(1, len(seen) // 25)]:
         for ref, tol in ((exact, 1e-8), (osqp, 1e-5)):

@@ -20,13 +20,14 @@ The time-varying parameters of stage ``k`` carry the leader prediction (its
 displacement ``dx_l`` over the stage, ``v_l`` and ``a_l`` at the stage end,
 from :func:`~mpc_acc.controllers.mpc_qp.leader_prediction` with mpc-qp's
 ``leader_accel_time``), the tracking weights, the acceleration and jerk
-bounds and ``v_set``. The stage lengths and stage-end times are mpc-qp's own
-floating-point grid (its first stage ``dt``, the others ``(N dt - dt)/(N - 1)``,
-times their cumulative sum), because the prediction is discontinuous where
-a braking leader stops and that stop falls on a stage end every step of its
-last ``N dt`` of braking at 10 Hz: with ``k dt`` instead (1e-16 s apart) the
-stage tracks ``a_l = 0`` instead of the braking ``a_l`` (measured: 1.2 m/s^3
-in the first jerk at stop_and_go's t = 14 s, N = 10).
+bounds and ``v_set``. The stage lengths and stage-end times are the mirrored
+controller's own floating-point grid (first stage ``dt``, the others
+``(N dt - dt)/(N - 1)``, times their cumulative sum; mpc-nlp sets the last
+time to ``N dt`` exactly, mpc-qp does not), because the prediction is
+discontinuous where a braking leader stops and that stop falls on a stage
+end every step of its last ``N dt`` of braking at 10 Hz: with times 1e-16 s
+apart the stage tracks ``a_l = 0`` instead of the braking ``a_l`` (measured:
+1.2 m/s^3 in the first jerk at stop_and_go's t = 14 s, N = 10).
 
 Every term of mpc-qp's QP is attached to the *stage-end* state ``x_{k+1}``;
 do-mpc evaluates ``lterm`` and ``set_nl_cons`` at ``(x_k, u_k, tvp_k)``, so
@@ -68,7 +69,9 @@ Options (``config.options``)
 ``w_u``, ``w_gap``, ``w_v``, ``w_a``, ``terminal_gain_reg``, ``w_cruise_v``,
 ``w_cruise_a``, ``slack_lin``, ``slack_quad``, ``time_gap_margin``,
 ``slope_speed_step``, ``leader_accel_time`` (defaults: mpc-qp's), ``headway``
-(``"tangent"`` or ``"exact"``), ``tol`` (IPOPT tolerance, 1e-8),
+(``"tangent"`` or ``"exact"``), ``grid`` (``"mpc-qp"`` or ``"mpc-nlp"``, whose
+stage-end times to use; default: mpc-nlp's with the exact headway, else
+mpc-qp's), ``tol`` (IPOPT tolerance, 1e-8),
 ``max_iter`` (IPOPT, 500), ``ipopt`` (a dict of further IPOPT options).
 ``shield`` and the driver-model sections (``gm``, ``helly``, ``idm``) are
 ignored.
@@ -159,7 +162,7 @@ class DoMpcController(Controller):
         super().__init__(config)
         self._do_mpc = import_do_mpc()
         opts: dict[str, Any] = {k: float(_QP_DEFAULTS[k]) for k in _MIRRORED}
-        opts.update(headway="tangent", tol=1e-8, max_iter=500, ipopt={})
+        opts.update(headway="tangent", grid=None, tol=1e-8, max_iter=500, ipopt={})
         own = {k: v for k, v in config.options.items() if k not in _FOREIGN_OPTIONS}
         unknown = sorted(set(own) - set(opts))
         if unknown:
@@ -171,6 +174,10 @@ class DoMpcController(Controller):
                 if val not in ("tangent", "exact"):
                     raise ParameterError(f"controller.options.headway = {val!r} unknown (allowed: tangent, exact)")
                 opts[key] = val
+            elif key == "grid":
+                if val not in ("mpc-qp", "mpc-nlp"):
+                    raise ParameterError(f"controller.options.grid = {val!r} unknown (allowed: mpc-qp, mpc-nlp)")
+                opts[key] = val
             elif key == "ipopt":
                 if not isinstance(val, dict):
                     raise ParameterError(f"controller.options.ipopt = {val!r} must be a dict of IPOPT options")
@@ -181,6 +188,8 @@ class DoMpcController(Controller):
                 if key != "leader_accel_time" and not math.isfinite(val):
                     raise ParameterError(f"controller.options.{key} = {val!r} out of range (allowed: finite)")
                 opts[key] = float(val)
+        if opts["grid"] is None:
+            opts["grid"] = "mpc-nlp" if opts["headway"] == "exact" else "mpc-qp"
         if not (0.0 < opts["tol"] < 1e-2) or opts["max_iter"] < 1:
             raise ParameterError("controller.options: tol in (0, 0.01) and max_iter >= 1 required")
         for name in ("d", "d_l"):
@@ -277,17 +286,22 @@ class DoMpcController(Controller):
         ft = self._tvp.f
         self._itvp = {name: np.asarray(ft["_tvp", :N, name], dtype=np.intp) for name in _TVP}
         self._tvp_vals = np.zeros(self._tvp.shape[0])
-        # The stage grid exactly as mpc-qp builds it in regulation mode (its _stage_lengths
-        # over T_h = N dt, then a cumulative sum), not h * arange(N + 1): the two differ by
+        # The stage grid exactly as the mirrored controller builds it in regulation mode (its
+        # _stage_lengths over T_h = N dt, then a cumulative sum; mpc-nlp then sets the last
+        # time to T_h exactly, mpc-qp keeps the sum), not h * arange(N + 1): they differ by
         # rounding (1e-16 s), and the leader prediction is discontinuous in time where a
         # braking leader stops (its acceleration a_l jumps to 0 at t_stop). When t_stop falls
-        # on a stage end, which it does every step of the leader's last second of braking at
+        # on a stage end, which it does every step of the leader's last N dt of braking at
         # 10 Hz, the rounding decides whether that stage's target is a_l or 0: measured on
-        # stop_and_go at N = 10, step 140 (t_stop = 1.0 = T), a first-jerk difference of 1.2 m/s^3
-        # against mpc-qp and 5e-3 m/s^2 in the closed-loop min_accel.
+        # stop_and_go at N = 10, t = 14 s (t_stop = 1.0 = T; mpc-qp's last time is
+        # 0.9999999999999999), a first-jerk difference of 1.2 m/s^3 against mpc-qp and 5e-3
+        # m/s^2 in the closed-loop min_accel; with mpc-qp's grid against mpc-nlp, 0.73 m/s^3
+        # and 1.7e-2 m/s^2.
         self._hs: FloatArray = np.full(N, (N * h - h) / (N - 1))
         self._hs[0] = h
         self._tk: FloatArray = np.concatenate(([0.0], np.cumsum(self._hs)))
+        if o["grid"] == "mpc-nlp":
+            self._tk[-1] = N * h
 
     # -------------------------------------------------------------- interface
 

@@ -114,8 +114,10 @@ one control step ``dt``, the other N-1 share the rest of the horizon).
 
 OSQP: ``eps`` (1e-2, ADMM tolerance of the warm-started instance before
 polishing; polishing makes the result exact for the detected active set),
-``polish`` (1), ``polish_refine_iter`` (1; OSQP's default 3 measured worse on the
-approach plans: 4e-5 m against 7e-9 m from the exact solve), ``eps_retry`` (1e-6, re-solve
+``polish`` (1), ``polish_refine_iter`` (3, OSQP's default: one pass left
+3e-4 in the initial-state rows of polished regulation QPs at N = 10, 2e-2 m/s^3 in
+the first jerk; three leave 4e-5 m in the OSQP-only approach plans, which the
+closed form and the banded solve answer exactly by default), ``eps_retry`` (1e-6, re-solve
 when polishing fails; the eps-accurate point is kept should that not converge and
 not reduce the residuals),
 ``osqp_scaling`` (1 Ruiz pass for the fast instance; the robust one, used for
@@ -193,7 +195,7 @@ _DEFAULTS: dict[str, float] = {
     "adaptive_rho": 1.0,
     "adaptive_rho_interval": 0.0,
     "check_termination": 5.0,
-    "polish_refine_iter": 1.0,
+    "polish_refine_iter": 3.0,
     "kkt_cache": 1.0,
     "banded": 1.0,
     "banded_iter": 6.0,
@@ -288,7 +290,7 @@ def leader_prediction(
     if a_l == 0.0:
         return v0 * t, np.full_like(t, v0), np.zeros_like(t)
     t_end = float(t.max()) if t.size else 0.0
-    if (a_l > 0.0 and t_end < t_accel) or (a_l < 0.0 and v0 + a_l * t_end > 0.0):
+    if (a_l > 0.0 and t_end < t_accel) or (a_l < 0.0 and t_end < v0 / -a_l - 1e-9):
         # No change of phase within t: plain constant acceleration.
         return v0 * t + 0.5 * a_l * t * t, v0 + a_l * t, np.full_like(t, a_l)
     if a_l > 0.0:
@@ -297,7 +299,12 @@ def leader_prediction(
         return (v0 * t + a_l * ta * (t - 0.5 * ta), v0 + a_l * ta, np.where(moving, a_l, 0.0))
     t_stop = v0 / -a_l
     ts = np.minimum(t, t_stop)
-    moving = t < t_stop
+    # A time within 1 ns of the stop counts as stopped (here and in the test above): stage-end
+    # times are cumulative sums of the stage lengths, and at 10 Hz the stop falls on a stage
+    # end every step of the leader's last N dt of braking. Whether the sum rounded below
+    # t_stop (target a = a_l at v = 0) or not (a = 0) changed the first jerk by 1.2 m/s^3
+    # (stop_and_go, N = 10, t = 14 s).
+    moving = t < t_stop - 1e-9
     x = v0 * ts + 0.5 * a_l * ts * ts
     v = np.where(moving, v0 + a_l * ts, 0.0)
     a = np.where(moving, a_l, 0.0)
