@@ -538,7 +538,6 @@ class MpcQpController(Controller):
             r += 1
         self._m = r
         self._A, self._A_order, self._A_vals = At.finish((r, n))
-        self._Ax_cur = self._A_vals[self._A_order]
         self._banded_setup()
 
         # One-stage shift of a plan on the uniform grid (every stage one dt): the warm start
@@ -579,7 +578,6 @@ class MpcQpController(Controller):
         self._bfac: list[tuple[float, FloatArray, bytes, FloatArray, Any]] = []
         # Active bounds (lower, upper) of the last solution when the banded path found it.
         self._bset: tuple[npt.NDArray[np.bool_], npt.NDArray[np.bool_]] | None = None
-        self._bset_new: tuple[npt.NDArray[np.bool_], npt.NDArray[np.bool_]] | None = None
         self._bset_empty = (np.zeros(3 * N, dtype=bool), np.zeros(3 * N, dtype=bool))
         self.closed_form_hits = 0
         # Two OSQP instances, both set up here once: a fast one (one Ruiz pass, used for
@@ -1113,8 +1111,10 @@ class MpcQpController(Controller):
 
     def _banded_try(
         self, key: float, Ax: FloatArray, Px: FloatArray, lb: FloatArray, ub: FloatArray
-    ) -> tuple[FloatArray, FloatArray] | None:
+    ) -> tuple[FloatArray, FloatArray, tuple[npt.NDArray[np.bool_], npt.NDArray[np.bool_]]] | None:
         """Exact solve of the equality-constrained QP of a guessed active set; None unless optimal.
+
+        Returns the primal, the dual and the active bounds (lower, upper) it was solved for.
 
         The guess is the active set of the acceleration, speed and jerk bounds in the last
         dual (empty at first, and usually in an approach); every other inequality is taken
@@ -1175,8 +1175,7 @@ class MpcQpController(Controller):
                 # Slack bounds: active at zero with multiplier -slack_lin (stationarity in
                 # the slacks with zero multipliers on the time-gap and set-speed rows).
                 y[self._r_slack:] = -self._q[self._isg:]
-                self._bset_new = (lower, upper)
-                return x, y
+                return x, y, (lower, upper)
             soft_v = max(float(below[self._r_tg:].max()), float(above[self._r_tg:].max()))
             if soft_v > tol:
                 return None
@@ -1236,17 +1235,17 @@ class MpcQpController(Controller):
             if hit is not None:
                 self.banded_hits += 1
                 self._y_prev = hit[1]
-                self._bset = self._bset_new
+                self._bset = hit[2]
                 self._kkt_stable = (key, Px)
                 return hit[0], "solved (banded KKT)", True, 0, time.perf_counter() - t0
         self._bset = None
         if self._opt["kkt_cache"] and self._z_prev is not None:
-            hit = self._kkt_try(key, Px, lb, ub)
-            if hit is not None:
+            cached = self._kkt_try(key, Px, lb, ub)
+            if cached is not None:
                 self.kkt_hits += 1
-                self._y_prev = hit[1]
+                self._y_prev = cached[1]
                 self._kkt_stable = (key, Px)
-                return hit[0], "solved (cached KKT)", True, 0, time.perf_counter() - t0
+                return cached[0], "solved (cached KKT)", True, 0, time.perf_counter() - t0
         order = (1,) if self._z_prev is None else (0, 1)
         x_ws, y_ws = warm_start()
         it = 0
