@@ -387,7 +387,7 @@ PATH_SCENARIOS = ("closed_loop_approach.toml", "leader_brake.toml", "stop_and_go
                   "cut_in.toml", "udds.toml", "us06.toml", "real_trip.toml")
 """The shipped closed-loop scenarios of the solve-path report."""
 
-PATHS = ("solved (closed form)", "solved (banded KKT)", "solved (cached KKT)", "solved")
+PATHS = ("solved (closed form)", "solved (parametric KKT)", "solved (banded KKT)", "solved (cached KKT)", "solved")
 """mpc-qp's solve paths, fastest first (``"solved"``: OSQP)."""
 
 
@@ -675,8 +675,9 @@ def markdown_report(report: dict[str, Any]) -> str:
     if report.get("paths"):
         lines.append("### mpc-qp solve paths on the shipped scenarios (defaults, shield on)")
         lines.append("")
-        lines.append("| scenario | steps | closed form | banded KKT | cached KKT | OSQP | other | median step [ms] |")
-        lines.append("|---|---:|---:|---:|---:|---:|---:|---:|")
+        lines.append("| scenario | steps | closed form | parametric KKT | banded KKT | cached KKT | OSQP | other "
+                     "| median step [ms] |")
+        lines.append("|---|---:|---:|---:|---:|---:|---:|---:|---:|")
         for r in report["paths"]:
             counts: dict[str, int] = dict(r["counts"])
             by_path = [counts.pop(k, 0) for k in PATHS]

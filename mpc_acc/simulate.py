@@ -60,8 +60,8 @@ class SimResult:
         Solver statistics (:func:`~mpc_acc.metrics.solver_stats`), the held/lost
         leader steps, and ``statuses``: how many steps reported each solver
         status (for mpc-qp the path that answered: ``"solved (closed form)"``,
-        ``"solved (banded KKT)"``, ``"solved (cached KKT)"``, ``"solved"`` for
-        OSQP).
+        ``"solved (parametric KKT)"``, ``"solved (banded KKT)"``,
+        ``"solved (cached KKT)"``, ``"solved"`` for OSQP).
     notes : tuple of str
         What the loader repaired, collisions, and similar remarks.
     """

@@ -315,7 +315,8 @@ def test_cached_kkt_matches_qp_backends():
     # QP (clarabel) and the OSQP path (kkt_cache = banded = 0) to solver accuracy.
     gap = _cfg("jis-d0801").headway(15.0, 15.0) + 0.5
     plans = {}
-    runs = (("banded", {}), ("kkt", {"banded": 0}), ("osqp", {"kkt_cache": 0, "banded": 0}))
+    runs = (("parametric", {}), ("banded", {"parametric": 0}), ("kkt", {"banded": 0}),
+            ("osqp", {"kkt_cache": 0, "banded": 0}))
     for name, options in runs:
         ctrl = MpcQpController(_cfg("jis-d0801", options=options))
         obs = Observation(0.0, 15.0, 0.1, gap, 15.0, 0.0)
@@ -323,6 +324,11 @@ def test_cached_kkt_matches_qp_backends():
         for i in range(6):
             ctrl.step(Observation(0.1 * i, 15.0, 0.1, gap, 15.0, 0.0))
         plans[name] = ctrl._last_plan
+        if name == "parametric":
+            # The first solve writes the bounds; two more banded solves of the same system
+            # (the second builds its parametric map), then the map answers.
+            assert ctrl.banded_hits == 3 and ctrl.param_hits == 3
+            assert plans[name].status == "solved (parametric KKT)"
         if name == "banded":
             assert ctrl.banded_hits == 6 and plans[name].status == "solved (banded KKT)"
         if name == "kkt":
@@ -331,7 +337,7 @@ def test_cached_kkt_matches_qp_backends():
             assert ctrl.kkt_hits == ctrl.banded_hits == 0
     obs = Observation(0.5, 15.0, 0.1, gap, 15.0, 0.0)
     ref = MpcQpController(_cfg("jis-d0801", solver="clarabel")).plan(obs, t_rem=0.0)
-    for name in ("banded", "kkt"):
+    for name in ("parametric", "banded", "kkt"):
         for k in ("gap", "v", "a", "jerk"):
             np.testing.assert_allclose(getattr(plans[name], k), getattr(ref, k), atol=1e-5, err_msg=(name, k))
             np.testing.assert_allclose(getattr(plans[name], k), getattr(plans["osqp"], k), atol=1e-5,

@@ -74,11 +74,13 @@ Fallback
 
 Solve order
     Every answer is the QP's optimum, whichever path gives it: the closed form of
-    the approach (``fast_path``, certified analytically), else the banded exact
-    solve of the guessed active set (``banded``), else the cached general KKT
-    factorisation (``kkt_cache``), else OSQP (polished; re-solved tighter when
-    polishing fails). The first three are exact to rounding and accept a
-    candidate only when it satisfies the QP's optimality conditions.
+    the approach (``fast_path``, certified analytically), else, in steady
+    following, the parametric form of a recurring banded solve (``parametric``:
+    one 9-column mat-vec, :mod:`~mpc_acc.controllers.parametric`), else the
+    banded exact solve of the guessed active set (``banded``), else the cached
+    general KKT factorisation (``kkt_cache``), else OSQP (polished; re-solved
+    tighter when polishing fails). The first four are exact to rounding and
+    accept a candidate only when it satisfies the QP's optimality conditions.
 
 Options (``config.options``)
 ----------------------------
@@ -101,7 +103,13 @@ bounds, ordered stage by stage so that it is banded; LAPACK's gbtrf factorises i
 time linear in N, the factors are kept while the grid, P and the active set stay the
 same (a step of steady following is then two banded triangular solves), and up to
 ``banded_iter`` (6) primal-dual active-set updates follow a rejected candidate; accepted
-only if it is the QP's optimum; counted by ``banded_hits``), ``fast_path`` (1: during
+only if it is the QP's optimum; counted by ``banded_hits``), ``parametric`` (1: when the
+same banded system (grid, P, bounds, active set) has answered two steps in a row and the
+leader prediction is linear in the observation (no stop inside the horizon), its solution,
+constraint rows, dual and optimality conditions are kept as a matrix times the nine
+numbers ``(1, gap0, v0, a0, v_l, a_l, v_l^2, v_l a_l, a_l^2)``; a step is then one
+mat-vec and one maximum, accepted only if every optimality check holds; counted by
+``param_hits``; needs ``banded``), ``fast_path`` (1: during
 an approach, when the arrival is the horizon end, the closed-form optimum of the
 terminal regulator, :mod:`~mpc_acc.controllers.fastpath`, is used without any solver
 whenever its certificate shows that no inequality binds; it is then the QP's optimum;
@@ -142,6 +150,7 @@ from scipy.linalg.lapack import dgbtrf as _dgbtrf
 from scipy.linalg.lapack import dgbtrs as _dgbtrs
 
 from ..errors import ParameterError
+from . import parametric
 from .base import Command, Controller, ControllerConfig, Observation
 from .commands import braking_jerk, clip_jerk
 from .fastpath import certify, terminal_regulator, terminal_weights
@@ -155,6 +164,9 @@ try:  # scipy's compiled CSC mat-vec kernel (private, stable for years); see _ma
     from scipy.sparse._sparsetools import csc_matvec as _csc_matvec
 except ImportError:  # pragma: no cover
     _csc_matvec = None
+
+_BANDED = "solved (banded KKT)"
+_PARAMETRIC = "solved (parametric KKT)"
 
 # Options of other layers that may share ``config.options``: the safety shield of
 # make_controller and the driver-model parameters every scenario file supplies.
@@ -200,6 +212,7 @@ _DEFAULTS: dict[str, float] = {
     "banded": 1.0,
     "banded_iter": 6.0,
     "fast_path": 1.0,
+    "parametric": 1.0,
     "regulate_inside": 1.0,
 }
 
@@ -373,6 +386,20 @@ class _Banded:
     eq_pos: IntArray
 
 
+def _lazy_solution(store: str) -> Any:
+    """A property for the last solution's primal or dual, built on first use after a parametric step."""
+
+    def get(self: MpcQpController) -> FloatArray | None:
+        self._materialise()
+        return getattr(self, store)
+
+    def put(self: MpcQpController, value: FloatArray | None) -> None:
+        self._materialise()
+        setattr(self, store, value)
+
+    return property(get, put)
+
+
 class MpcQpController(Controller):
     """Receding-horizon minimum-jerk ACC solved as a sparse QP.
 
@@ -401,6 +428,8 @@ class MpcQpController(Controller):
         Solves answered by the cached KKT factorisation (no OSQP call).
     banded_hits : int
         Solves answered by the banded KKT solve (no OSQP call).
+    param_hits : int
+        Solves answered by the parametric form of a recurring banded solve.
     """
 
     name = "mpc-qp"
@@ -561,8 +590,9 @@ class MpcQpController(Controller):
         self._u = np.zeros(r)
         self._q = np.zeros(n)
         self._zr = np.zeros(n)
-        self._z_prev: FloatArray | None = None
-        self._y_prev: FloatArray | None = None
+        self._zy_lazy: tuple[parametric.ParametricMap, FloatArray, FloatArray] | None = None
+        self._zp_store: FloatArray | None = None
+        self._yp_store: FloatArray | None = None
         self._zp_t0 = math.nan  # observation time and grid kind of _z_prev
         self._zp_uniform = False
         self._grid_cache: dict[float, tuple[FloatArray, FloatArray, FloatArray]] = {}
@@ -580,6 +610,12 @@ class MpcQpController(Controller):
         self._bset: tuple[npt.NDArray[np.bool_], npt.NDArray[np.bool_]] | None = None
         self._bset_empty = (np.zeros(3 * N, dtype=bool), np.zeros(3 * N, dtype=bool))
         self.closed_form_hits = 0
+        # Parametric maps of recurring banded solves (parametric.py), the most recent last,
+        # and the (key, P, active set) of the last banded solve that could have one.
+        self._param_on = bool(self._backend == "osqp" and self._opt["banded"] and self._opt["parametric"])
+        self._pmaps: list[parametric.ParametricMap] = []
+        self._param_seen: tuple[Any, ...] | None = None
+        self.param_hits = 0
         # Two OSQP instances, both set up here once: a fast one (one Ruiz pass, used for
         # warm-started steps) and a robust one (OSQP's default 10 passes, used for cold
         # starts and as a retry). Measured cold first plan: ~400-1300 iterations with 10
@@ -805,12 +841,6 @@ class MpcQpController(Controller):
             t_rem = 0.0
         T_h = max(t_rem, N * dt) if leader else N * dt
         hs, tk, reach = self._grid(T_h)
-        h = float(hs[-1])
-        if leader:
-            xl, vl, al = leader_prediction(v_l, a_l, tk, o["leader_accel_time"])
-        else:
-            xl, vl, al = np.zeros(N + 1), np.full(N + 1, v_set), np.zeros(N + 1)
-            gap0 = 0.0  # no leader: the gap state is unconstrained and untracked
 
         # The headway S(v, v_l) of Eq. 12 is quadratic in v. The target point of every
         # tracked stage is exact, (v_l, S(v_l, v_l)) in z_ref below, and the penalty is on
@@ -826,6 +856,25 @@ class MpcQpController(Controller):
         else:
             vq = math.nan  # per stage
         n_track = int(np.count_nonzero(tk[1:] < t_rem - 1e-9)) if leader and t_rem > 0.0 else 0
+        lim = cfg.limits
+        fast_ok = leader and n_track == N - 1 and o["fast_path"] and self._backend == "osqp"
+        # Steady following: the banded solve of a recurring (grid, P, bounds, active set) in
+        # parametric form, one mat-vec (see parametric.py); its preconditions are that the
+        # bounds below would be left as they are and the prediction is linear in the data.
+        reg: int | None = None
+        if (leader and not fast_ok and self._param_on and vq == vq and self._bounds_key == (True, v_set)
+                and self._acc_plain and lim.a_min <= a0 <= lim.a_max):
+            reg = parametric.regime(max(v_l, 0.0), a_l, float(tk[-1]), o["leader_accel_time"])
+            if reg is not None:
+                hit = self._param_try((T_h, n_track, vq, reg, v_set), t0, gap0, v0, a0, v_l, a_l, hs, tk, t_rem)
+                if hit is not None:
+                    return hit
+        h = float(hs[-1])
+        if leader:
+            xl, vl, al = leader_prediction(v_l, a_l, tk, o["leader_accel_time"])
+        else:
+            xl, vl, al = np.zeros(N + 1), np.full(N + 1, v_set), np.zeros(N + 1)
+            gap0 = 0.0  # no leader: the gap state is unconstrained and untracked
         # The QP is solved for the deviation y = z - z_ref from the target trajectory
         # z_ref (gap = S(v_l), v = v_l, a = a_l, u = 0, no slack). z_ref minimises every
         # tracking term, so the state part of the linear cost vanishes; without the shift q
@@ -843,7 +892,6 @@ class MpcQpController(Controller):
         zr[0] = gap0
 
         # Bounds.
-        lim = cfg.limits
         lb, ub = self._l, self._u
         lb[0:3] = ub[0:3] = (gap0, v0, a0)
         r = self._r_dyn
@@ -867,7 +915,7 @@ class MpcQpController(Controller):
             lb[self._r_acc:self._r_acc + N] = np.minimum(lim.a_min, a0 + reach)
             ub[self._r_acc:self._r_acc + N] = np.maximum(lim.a_max, a0 - reach)
             self._acc_plain = inside
-        if leader and n_track == N - 1 and o["fast_path"] and self._backend == "osqp":
+        if fast_ok:
             fast = self._closed_form(hs, tk, T_h, gap0, v0, a0, xl, vl, al, vq, lb, ub, v_set, t0, t_rem)
             if fast is not None:
                 return fast
@@ -902,6 +950,8 @@ class MpcQpController(Controller):
 
         if self._backend == "osqp":
             y, status, ok, it, elapsed = self._solve_osqp(T_h, Ax, Px, lbd, ubd, warm_start)
+            if reg is not None and ok and status == _BANDED:
+                self._param_note((T_h, n_track, vq, reg, v_set), Px, tk)
         else:
             y, status, ok, it, elapsed = self._solve_qpsolvers(Px, lbd, ubd)
         z: FloatArray | None = None
@@ -962,6 +1012,75 @@ class MpcQpController(Controller):
             status="solved (closed form)", ok=True, iterations=0, solve_time_s=time.perf_counter() - t1,
             headway_params=self._S_params,
         )
+
+    def _param_try(
+        self, key: tuple[float, int, float, int, float], t0: float, gap0: float, v0: float, a0: float,
+        v_l: float, a_l: float, hs: FloatArray, tk: FloatArray, t_rem: float,
+    ) -> Plan | None:
+        """The plan from the parametric map of ``key`` if one exists and certifies it (else None)."""
+        Px = self._P_cache.get(key[:3])
+        for pm in reversed(self._pmaps):
+            if pm.key == key and pm.Px is Px:
+                break
+        else:
+            return None
+        t1 = time.perf_counter()
+        th, th_norm = parametric.theta(gap0, v0, a0, max(v_l, 0.0), a_l)
+        out = pm.evaluate(th, th_norm)
+        if out is None:
+            return None
+        zs, vl, al = pm.plan(out)
+        self.param_hits += 1
+        # The whole primal and the dual are only built if a later step needs a warm start.
+        self._zy_lazy = (pm, out, th)
+        self._bset, self._kkt_stable = pm.active, (key[0], pm.Px)
+        self._zp_t0, self._zp_uniform = t0, float(hs[-1]) == self.config.dt
+        nx, N = 3 * (self._N + 1), self._N
+        return Plan(
+            t=tk, gap=zs[0:nx:3], v=zs[1:nx:3], a=zs[2:nx:3], jerk=zs[self._iu:self._iu + N], v_l=vl, a_l=al,
+            h=hs, t0=t0, t_rem=t_rem, mode="follow", status=_PARAMETRIC, ok=True, iterations=0,
+            solve_time_s=time.perf_counter() - t1, headway_params=self._S_params,
+        )
+
+    def _materialise(self) -> None:
+        """Build the primal and dual of the last (parametric) solution when first needed."""
+        if self._zy_lazy is not None:
+            pm, out, th = self._zy_lazy
+            self._zy_lazy = None
+            self._zp_store, self._yp_store = pm.primal(out), pm.dual(th)
+
+    _z_prev = _lazy_solution("_zp_store")
+    _y_prev = _lazy_solution("_yp_store")
+
+    def _param_note(self, key: tuple[float, int, float, int, float], Px: FloatArray, tk: FloatArray) -> None:
+        """After an eligible banded solve: build its parametric map when the same system recurs."""
+        assert self._bset is not None
+        lower, upper = self._bset
+        seen = (key, Px, lower.tobytes() + upper.tobytes())
+        prev, self._param_seen = self._param_seen, seen
+        if prev is None or prev[0] != seen[0] or prev[1] is not Px or prev[2] != seen[2]:
+            return
+        if any(pm.key == key and pm.Px is Px and pm.active[0].tobytes() + pm.active[1].tobytes() == seen[2]
+               for pm in self._pmaps):
+            return  # built already (its certificate failed on this step's data)
+        act = lower | upper
+        bounds = bool(act.any())
+        lay = self._bd[1] if bounds else self._bd[0]
+        fac = self._banded_factor(lay, key[0], self._A.data, Px, act if bounds else None)
+        if fac is None:
+            return
+        basis = parametric.prediction_basis(leader_prediction, tk, self._opt["leader_accel_time"], key[3])
+        cfg = self.config
+        pm = parametric.build(
+            key=key, Px=Px, active=(lower, upper), A=self._A, lay=lay, lu=fac[0], piv=fac[1], solve=_dgbtrs,
+            lb=self._l, ub=self._u, q=self._q, basis=basis, N=self._N, r_dyn=self._r_dyn, iu=self._iu,
+            isg=self._isg, r_slack=self._r_slack, headway=(float(cfg.P), float(cfg.tau_d), self._S_quad),
+        )
+        if pm is None:
+            return
+        if len(self._pmaps) >= 4:
+            self._pmaps.pop(0)
+        self._pmaps.append(pm)
 
     def _matvec_A(self, x: FloatArray) -> FloatArray:
         """``A @ x`` with the current values (scipy's kernel, without its ~6 us of dispatch)."""
@@ -1237,7 +1356,7 @@ class MpcQpController(Controller):
                 self._y_prev = hit[1]
                 self._bset = hit[2]
                 self._kkt_stable = (key, Px)
-                return hit[0], "solved (banded KKT)", True, 0, time.perf_counter() - t0
+                return hit[0], _BANDED, True, 0, time.perf_counter() - t0
         self._bset = None
         if self._opt["kkt_cache"] and self._z_prev is not None:
             cached = self._kkt_try(key, Px, lb, ub)

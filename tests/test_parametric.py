@@ -1,0 +1,222 @@
+"""The parametric form of mpc-qp's banded solve (controllers/parametric.py).
+
+Oracles: the banded solve itself (the same QP solved directly on each step's data),
+an interior-point solver (clarabel) on the same observation, and the leader
+prediction function the map's basis is taken from.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from mpc_acc.controllers import parametric
+from mpc_acc.controllers.base import ControllerConfig, Observation
+from mpc_acc.controllers.mpc_qp import MpcQpController, leader_prediction
+from mpc_acc.limits import PROFILES
+
+PROBLEMS = Path(__file__).resolve().parents[1] / "problems"
+
+
+def _cfg(**kw):
+    return ControllerConfig(limits=PROFILES["jis-d0801"], detection_range=1000.0, horizon=50, **kw)
+
+
+@settings(max_examples=300, deadline=None)
+@given(v=st.floats(0.0, 40.0), a_l=st.floats(-4.0, 4.0), t_accel=st.floats(0.5, 10.0),
+       t_end=st.floats(0.5, 12.0), n=st.integers(2, 60))
+def test_prediction_is_linear_within_its_regime(v, a_l, t_accel, t_end, n):
+    # Wherever regime() says the prediction is linear, it must equal the combination of
+    # the two unit responses; where it says not (None), the leader must stop inside.
+    tk = np.concatenate([[0.0], np.cumsum(np.full(n, t_end / n))])
+    which = parametric.regime(v, a_l, float(tk[-1]), t_accel)
+    if which is None:
+        assert a_l < 0.0 and float(tk[-1]) >= v / -a_l - 1e-9
+        return
+    per_v, per_a = parametric.prediction_basis(leader_prediction, tk, t_accel, which)
+    want = leader_prediction(v, a_l, tk, t_accel)
+    for got_v, got_a, w in zip(per_v, per_a, want, strict=True):
+        np.testing.assert_allclose(v * got_v + a_l * got_a, w, rtol=1e-12, atol=1e-12)
+
+
+def _steady_controller(v_l: float = 15.0, offset: float = 0.5):
+    """mpc-qp after a few steps of steady following (its parametric map built)."""
+    cfg = _cfg()
+    gap = cfg.headway(v_l, v_l) + offset
+    ctrl = MpcQpController(cfg)
+    obs = Observation(0.0, v_l, 0.0, gap, v_l, 0.0)
+    ctrl.reset(obs)
+    for i in range(5):
+        ctrl.step(replace(obs, t=0.1 * i))
+    assert ctrl.param_hits > 0 and ctrl._pmaps
+    return cfg, ctrl
+
+
+def _kkt_violation(cfg, obs, z, y):
+    """Largest violation of the QP's KKT conditions at (z, y), from the QP's own data.
+
+    The data (P, q, A, bounds, target) are those the general path builds for ``obs``
+    (a controller without the parametric path); the conditions are OSQP's: primal
+    feasibility, stationarity ``P (z - z_ref) + q + A^T y = 0`` and dual signs (y > 0
+    only on rows at their upper bound, y < 0 only at their lower bound).
+    """
+    import scipy.sparse as sp
+
+    ref = MpcQpController(replace(cfg, options={"parametric": 0}))
+    want = ref.plan(obs, t_rem=0.0)
+    assert want.ok
+    T_h = cfg.horizon * cfg.dt
+    Px = ref._P_cache[(T_h, 0, round(max(obs.v_l, 0.0)))]
+    U = sp.csc_matrix((Px, ref._P.indices, ref._P.indptr), shape=ref._P.shape)
+    P = U + U.T - sp.diags(U.diagonal())
+    A = ref._A
+    lb, ub = ref._l, ref._u
+    Az = A @ z
+    primal = max(float(np.max(lb - Az)), float(np.max(Az - ub)))
+    stat = float(np.max(np.abs(P @ (z - ref._zr) + ref._q + A.T @ y)))
+    at_up, at_lo = np.abs(Az - ub) <= 1e-7, np.abs(Az - lb) <= 1e-7
+    sign = float(max(np.max(np.where(at_up, 0.0, np.maximum(y, 0.0))),
+                     np.max(np.where(at_lo, 0.0, np.maximum(-y, 0.0)))))
+    return primal, stat, sign
+
+
+@pytest.mark.parametrize(("v_l", "offset"), [(15.0, 0.5), (0.0, -0.5)])
+def test_map_certifies_only_the_qp_optimum(v_l, offset):
+    # Random observations around a steady state (same P, grid and regime as its map),
+    # and the points where the map's acceptance flips, found by bisection between an
+    # accepted and a rejected one: wherever the map accepts, (z, y) must satisfy the
+    # KKT conditions of the QP built from the same observation by the general path,
+    # and the plan must equal the interior-point solution (clarabel). Behind a stopped
+    # leader, too close, the map's active set holds the v >= 0 bounds, so the sign
+    # conditions of their multipliers are exercised as well.
+    cfg, ctrl = _steady_controller(v_l, offset)
+    pm = ctrl._pmaps[-1]
+    assert pm.key[3] == parametric.PLAIN and pm.eq_residual < 1e-10
+    assert bool(np.any(pm.active[0] | pm.active[1])) == (v_l == 0.0)
+    clarabel = MpcQpController(_cfg(solver="clarabel"))
+    rng = np.random.default_rng(3)
+    nx, N = 3 * (cfg.horizon + 1), cfg.horizon
+
+    def sample():
+        if v_l == 0.0:
+            # Stopped, or nearly, behind the stopped leader: too close stays stopped (the
+            # map's active set), not too close moves off (another active set).
+            v0, a0, vl = (0.0 if rng.uniform() < 0.5 else rng.uniform(0.0, 0.05)), 0.0, 0.0
+            gap = cfg.headway(vl, vl) + rng.uniform(-1.5, 0.5)
+        else:
+            v0, a0, vl = 15.0 + rng.uniform(-4.0, 4.0), rng.uniform(-1.5, 1.5), 15.0 + rng.uniform(-0.45, 0.45)
+            gap = cfg.headway(vl, vl) + rng.uniform(-12.0, 12.0)
+        return np.array([gap, v0, a0, vl])
+
+    def accepts(p):
+        return pm.evaluate(*parametric.theta(p[0], p[1], p[2], p[3], 0.0))
+
+    def check(p, compare):
+        th, norm = parametric.theta(p[0], p[1], p[2], p[3], 0.0)
+        out = pm.evaluate(th, norm)
+        obs = Observation(0.0, p[1], p[2], p[0], p[3], 0.0)
+        primal, stat, sign = _kkt_violation(cfg, obs, pm.primal(out), pm.dual(th))
+        assert primal <= 1.1e-7 and stat <= 1e-8 and sign <= 1e-8, (p, primal, stat, sign)
+        if compare:
+            want = clarabel.plan(obs, t_rem=0.0)
+            zs, vl, al = pm.plan(out)
+            np.testing.assert_allclose(zs[0:nx:3], want.gap, atol=1e-5)
+            np.testing.assert_allclose(zs[1:nx:3], want.v, atol=1e-6)
+            # Clarabel's own accuracy at standstill (degenerate: every v >= 0 active) is ~1e-5
+            # in jerk; the KKT check above is the exact oracle.
+            np.testing.assert_allclose(zs[nx:nx + N], want.jerk, atol=1e-5 if v_l > 0.0 else 5e-5)
+            np.testing.assert_allclose(vl, want.v_l, atol=1e-12)
+            np.testing.assert_allclose(al, want.a_l, atol=1e-12)
+
+    pts = [sample() for _ in range(40)]
+    good = [p for p in pts if accepts(p) is not None]
+    bad = [p for p in pts if accepts(p) is None]
+    assert len(good) > 3 and len(bad) > 3, (len(good), len(bad))
+    for p in good[:10]:
+        check(p, compare=True)
+    for p_in, p_out in zip(good[:8], bad[:8], strict=False):
+        for _ in range(45):  # to ~1e-13 of the segment
+            mid = 0.5 * (p_in + p_out)
+            if accepts(mid) is not None:
+                p_in = mid
+            else:
+                p_out = mid
+        check(p_in, compare=False)
+
+
+def test_map_rejects_non_finite_data():
+    _, ctrl = _steady_controller()
+    pm = ctrl._pmaps[-1]
+    for bad in (math.nan, math.inf):
+        th, norm = parametric.theta(40.0, bad, 0.0, 15.0, 0.0)
+        assert pm.evaluate(th, norm) is None
+
+
+def test_step_falls_back_to_banded_path_when_map_rejects():
+    # A sudden large closing speed after steady following: the map must decline and the
+    # general path answer with the QP's optimum (a_min and the jerk limit bind).
+    cfg, ctrl = _steady_controller()
+    gap = cfg.headway(15.0, 15.0) + 0.5
+    hits = ctrl.param_hits
+    obs = Observation(0.5, 22.0, 0.0, gap, 15.0, 0.0)
+    cmd = ctrl.step(obs)
+    plan = ctrl._last_plan
+    assert ctrl.param_hits == hits and plan.status != "solved (parametric KKT)"
+    assert cmd.solver_ok
+    want = MpcQpController(_cfg(solver="clarabel")).plan(obs, t_rem=0.0)
+    # Exact paths to rounding; OSQP is polished or eps_retry = 1e-6 accurate (3.5e-4 in jerk
+    # measured on other steps; see test_mpc_qp).
+    exact = plan.status in ("solved (banded KKT)", "solved (cached KKT)")
+    np.testing.assert_allclose(plan.jerk, want.jerk, atol=1e-5 if exact else 5e-4)
+
+
+@pytest.mark.parametrize("scenario", ["leader_brake", "stop_and_go", "cut_in", "us06", "sine_leader"])
+def test_parametric_path_does_not_change_closed_loop(scenario):
+    # Whole runs with and without the parametric path: the map is the banded solve in
+    # another order of operations, so the runs must agree to rounding (not solver
+    # tolerance), with the map answering a good share of the steps; stop_and_go also
+    # exercises the capped-acceleration regime of an accelerating leader.
+    from mpc_acc.scenario import load_scenario
+    from mpc_acc.simulate import simulate
+
+    sc = load_scenario(PROBLEMS / f"{scenario}.toml", ["simulation.duration=60"])
+    runs = {}
+    regimes: list[int] = []
+    for on in (1, 0):
+        cfg = replace(sc.config, options={**sc.config.options, "parametric": on, "t_arrival_max": 0.0})
+        ctrl = MpcQpController(cfg)
+        if on:
+            try_map = ctrl._param_try
+
+            def record(key, *args, try_map=try_map):
+                plan = try_map(key, *args)
+                if plan is not None:
+                    regimes.append(key[3])
+                return plan
+
+            ctrl._param_try = record
+        runs[on] = (simulate(replace(sc, config=cfg), ctrl), ctrl)
+    (res1, c1), (res0, c0) = runs[1], runs[0]
+    assert c0.param_hits == 0 and c1.param_hits > 0.2 * sc.steps
+    assert c1.failures == c0.failures == 0
+    np.testing.assert_allclose(res1.jerk_cmd, res0.jerk_cmd, atol=1e-9)
+    np.testing.assert_allclose(res1.gap, res0.gap, atol=1e-9)
+    assert len(regimes) == c1.param_hits
+    if scenario == "stop_and_go":
+        assert regimes.count(parametric.CAPPED) > 0 and regimes.count(parametric.PLAIN) > 0
+
+
+def test_equality_residual_bound_is_enforced():
+    # The equality rows are not re-checked per step; their residual is bounded by
+    # eq_residual |theta|_1, which must stay within the row tolerance.
+    cfg, ctrl = _steady_controller()
+    pm = ctrl._pmaps[-1]
+    th, norm = parametric.theta(cfg.headway(15.0, 15.0) + 0.5, 15.0, 0.0, 15.0, 0.0)
+    assert pm.evaluate(th, norm) is not None
+    assert replace(pm, eq_residual=2.0 * parametric.ROW_TOL / norm).evaluate(th, norm) is None
