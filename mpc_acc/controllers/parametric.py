@@ -266,7 +266,7 @@ def build(
     LB[0, 1] = LB[1, 2] = LB[2, 3] = 1.0
     gd = slice(r_dyn, r_dyn + 3 * N, 3)  # gap dynamics: the leader's displacement over the stage
     LB[gd, 0] = 0.0
-    LB[gd, 4], LB[gd, 5] = np.diff(xv), np.diff(xa)
+    LB[gd, 4], LB[gd, 5] = xv[1:] - xv[:-1], xa[1:] - xa[:-1]
 
     AZ = _matmul(A, Z)
     R = np.zeros((lay.M, k))
@@ -281,7 +281,7 @@ def build(
         Rb[:, 0] += val
         R[lay.bound_pos[act]] = Rb
     sol, info = solve(lu, lay.kl, lay.ku, R, piv)
-    if info != 0 or not np.all(np.isfinite(sol)):
+    if info != 0:
         return None
 
     X = np.zeros((n, k))
@@ -323,7 +323,7 @@ def build(
     AL = np.zeros((N + 1, k))
     AL[:, 4], AL[:, 5] = av, aa
     W = np.concatenate([C, Zs[:iu + N], VL, AL])
-    if not (np.all(np.isfinite(W)) and np.all(np.isfinite(Y)) and math.isfinite(eq_residual)):
-        return None
+    if not (math.isfinite(float(W.sum())) and math.isfinite(float(Y.sum())) and math.isfinite(eq_residual)):
+        return None  # NaN and inf propagate to the sums
     return ParametricMap(key=key, Px=Px, active=(lower.copy(), upper.copy()), Wt=np.ascontiguousarray(W.T),
                          Yt=np.ascontiguousarray(Y.T), n_check=C.shape[0], eq_residual=eq_residual, n=n, N=N)
