@@ -71,6 +71,13 @@ class LimitProfile:
     v_set: float
 
     def __post_init__(self) -> None:
+        # Holding a speed needs a = 0 to be allowed; NaN fails every comparison here.
+        if not self.a_min <= 0.0 <= self.a_max:
+            raise ValueError(f"need a_min <= 0 <= a_max, got a_min = {self.a_min!r}, a_max = {self.a_max!r}")
+        if not all(j > 0.0 for j in self.jerk_values):
+            raise ValueError(f"jerk_values must be > 0 (inf for no limit), got {self.jerk_values!r}")
+        if not self.time_gap >= 0.0:
+            raise ValueError(f"time_gap must be >= 0, got {self.time_gap!r}")
         if len(self.jerk_speeds) != len(self.jerk_values) or not self.jerk_speeds:
             raise ValueError("jerk_speeds and jerk_values must be non-empty and of one length")
         if any(b <= a for a, b in zip(self.jerk_speeds, self.jerk_speeds[1:], strict=False)):

@@ -1,10 +1,12 @@
-"""The jerk-limit table: the scalar fast branch must equal numpy's interpolation bit for bit."""
+"""Limit profiles: validation, and the jerk-limit table's scalar fast branch (numpy's interpolation bit for bit)."""
 
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 
 import numpy as np
+import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
@@ -24,3 +26,18 @@ def test_scalar_jerk_limit_at_the_table_knots_and_between():
     for v, want in ((0.0, 5.0), (2.5, 4.5), (5.0, 4.0), (12.5, 3.25), (20.0, 2.5), (35.0, 2.5), (-1.0, 5.0)):
         assert lim.jerk_limit(v) == want
     np.testing.assert_array_equal(lim.jerk_limit(np.array([0.0, 12.5])), [5.0, 3.25])
+
+
+@pytest.mark.parametrize(("field", "value"), [
+    ("a_min", 0.5), ("a_max", -0.5), ("a_min", math.nan), ("a_max", math.nan),
+    ("jerk_values", (0.0,)), ("jerk_values", (-1.0,)), ("time_gap", -0.1), ("time_gap", math.nan),
+])
+def test_inconsistent_profile_is_rejected(field, value):
+    # a = 0 must be allowed (a_min <= 0 <= a_max), jerk limits positive, time gap >= 0.
+    with pytest.raises(ValueError, match=field.split("_")[0]):
+        replace(PROFILES["jis-d0801"], **{field: value})
+
+
+def test_shipped_profiles_are_valid():
+    for prof in PROFILES.values():
+        assert replace(prof) == prof

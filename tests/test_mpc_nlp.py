@@ -173,6 +173,22 @@ def test_leader_prediction_stops_at_zero() -> None:
     np.testing.assert_allclose(x, [10.0, 13.0, 14.0, 14.0])
 
 
+def test_leader_stop_on_a_summed_stage_end_counts_as_stopped() -> None:
+    # Ten 0.1 s stages sum to 0.9999999999999999 s, just below a 1 s stop: that stage end
+    # must read "stopped" (v = a = 0), as in mpc-qp's prediction and do-mpc's reference,
+    # not "still braking at v = 0" (a = a_l), whatever way the sum rounded.
+    from mpc_acc.controllers.mpc_qp import leader_prediction as qp_prediction
+
+    tk = np.concatenate(([0.0], np.cumsum(np.full(10, 0.1))))
+    assert tk[-1] < 1.0
+    x, v, a = leader_prediction(0.0, 2.0, -2.0, tk)
+    assert v[-1] == 0.0 and a[-1] == 0.0 and a[-2] == -2.0
+    xq, vq, aq = qp_prediction(2.0, -2.0, tk)
+    np.testing.assert_array_equal(a, aq)
+    np.testing.assert_allclose(v, vq, atol=1e-15)
+    np.testing.assert_allclose(x, xq, atol=1e-15)
+
+
 def test_regulation_and_cruise_are_defined() -> None:
     ctrl = _ctrl("jis-d0801", detection_range=150.0)
     # Leader faster (dv <= 0): no reaching time, pure regulation with T_rem = 0.

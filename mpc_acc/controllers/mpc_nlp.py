@@ -279,7 +279,10 @@ def leader_prediction(
     if a_l < 0.0:
         t_stop = v0 / -a_l
         ts = np.minimum(tt, t_stop)
-        moving = tt < t_stop
+        # A time within 1 ns of the stop counts as stopped, as in mpc-qp's prediction: the
+        # stage-end times are cumulative sums, and a stop on a stage end must not depend on
+        # how the sum rounded (a = a_l or a = 0 at v = 0 in the target).
+        moving = tt < t_stop - 1e-9
         x = gap + v0 * ts + 0.5 * a_l * ts * ts
         v = np.where(moving, v0 + a_l * ts, 0.0)
         acc = np.where(moving, a_l, 0.0)
