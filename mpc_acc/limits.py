@@ -118,6 +118,18 @@ class LimitProfile:
             np.asarray(self.jerk_values),
         )
 
+    def jerk_limit_at(self, v: float) -> float:
+        """Jerk limit [m/s^3] at one speed [m/s], as a Python float.
+
+        Equal to ``float(jerk_limit(v))`` bit for bit, without numpy (the per-step
+        case of the controllers and the safety shield). A NaN speed gets
+        ``np.interp``'s answer (NaN, or the value of a one-entry table).
+        """
+        v = float(v)
+        if v != v:
+            return float(self.jerk_limit(v))
+        return self._jerk_limit_scalar(v)
+
     def _jerk_limit_scalar(self, v: float) -> float:
         """``np.interp`` of the jerk table at one finite or infinite speed, in Python floats."""
         xs, ys = self.jerk_speeds, self.jerk_values

@@ -27,7 +27,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import numpy.typing as npt
@@ -49,6 +49,7 @@ __all__ = [
     "peak_decel_factor",
     "peak_decel_time",
     "quintic_coefficients",
+    "quintic_leading",
     "reaching_time",
     "solve_closed_form",
 ]
@@ -61,6 +62,22 @@ P_MONOTONE: tuple[float, float] = (5.0 / 3.0, 5.0 / 2.0)
 
 P_STAR: float = 2.0 * (6.0 - math.sqrt(6.0)) / 3.0
 """The p that minimises the peak deceleration (Eq. 19), ~= 2.367."""
+
+
+def quintic_leading(v0: Any, a0: Any, xT: Any, vT: Any, aT: Any, h: Any) -> tuple[Any, Any, Any]:
+    """``c0, c1, c2`` of :func:`quintic_coefficients`, for floats or arrays alike.
+
+    Only arithmetic operators, so Python floats stay floats (the per-step scalar case
+    of the minjerk controller, without numpy's per-call cost) and arrays broadcast.
+    """
+    # Residuals of the terminal state against coasting at the initial jerk-free motion.
+    dx = xT - (v0 * h + 0.5 * a0 * h * h)
+    dvv = vT - (v0 + a0 * h)
+    daa = aT - a0
+    c0 = (6.0 * dx - 3.0 * dvv * h + 0.5 * daa * h * h) / h**5
+    c1 = (-15.0 * dx + 7.0 * dvv * h - daa * h * h) / h**4
+    c2 = (10.0 * dx - 4.0 * dvv * h + 0.5 * daa * h * h) / h**3
+    return c0, c1, c2
 
 
 def quintic_coefficients(
@@ -78,13 +95,7 @@ def quintic_coefficients(
         (the paper's ordering, Eq. 11).
     """
     v0, a0, xT, vT, aT, h = (np.asarray(z, dtype=float) for z in (v0, a0, xT, vT, aT, tf))
-    # Residuals of the terminal state against coasting at the initial jerk-free motion.
-    dx = xT - (v0 * h + 0.5 * a0 * h * h)
-    dvv = vT - (v0 + a0 * h)
-    daa = aT - a0
-    c0 = (6.0 * dx - 3.0 * dvv * h + 0.5 * daa * h * h) / h**5
-    c1 = (-15.0 * dx + 7.0 * dvv * h - daa * h * h) / h**4
-    c2 = (10.0 * dx - 4.0 * dvv * h + 0.5 * daa * h * h) / h**3
+    c0, c1, c2 = quintic_leading(v0, a0, xT, vT, aT, h)
     c3 = 0.5 * a0
     c4 = v0
     c5 = np.zeros_like(c4)

@@ -6,6 +6,8 @@ import json
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from mpc_acc.cli import main
 from mpc_acc.controllers import ControllerConfig, Observation, make_controller
@@ -141,3 +143,19 @@ def test_solver_statuses_count_every_step_and_the_fast_path(problems_dir):
 
     off = simulate(sc, make_controller("mpc-qp", replace(sc.config, options={"fast_path": 0}))).solver
     assert "solved (closed form)" not in off["statuses"] and sum(off["statuses"].values()) == 200
+
+
+@settings(max_examples=500, deadline=None)
+@given(v0=st.floats(0.0, 60.0), a0=st.floats(-5.0, 5.0), xT=st.floats(-50.0, 500.0), vT=st.floats(0.0, 60.0),
+       aT=st.floats(-5.0, 5.0), T=st.floats(0.05, 120.0))
+def test_minjerk_scalar_step_is_the_closed_form(v0, a0, xT, vT, aT, T):
+    # minjerk's per-step quintic in Python floats against the vectorised closed form
+    # (quintic_coefficients + evaluate): equal to rounding.
+    from mpc_acc.controllers.minjerk import _quintic_accel
+    from mpc_acc.minimum_jerk import evaluate, quintic_coefficients
+
+    h = min(0.1, T)
+    got = _quintic_accel(v0, a0, xT, vT, aT, T, h)
+    want = float(evaluate(quintic_coefficients(v0, a0, xT, vT, aT, T), h)[2])
+    scale = abs(a0) + abs(aT) + (abs(xT) + abs(v0) * T) / T**2 + (abs(vT) + abs(v0)) / T
+    assert abs(got - want) <= 1e-12 * scale

@@ -41,3 +41,14 @@ def test_inconsistent_profile_is_rejected(field, value):
 def test_shipped_profiles_are_valid():
     for prof in PROFILES.values():
         assert replace(prof) == prof
+
+
+@given(v=st.floats(allow_nan=True, allow_infinity=True), name=st.sampled_from(sorted(PROFILES)),
+       as_numpy=st.booleans())
+def test_jerk_limit_at_is_the_vectorised_limit(v, name, as_numpy):
+    prof = PROFILES[name]
+    x = np.float64(v) if as_numpy else v
+    got = prof.jerk_limit_at(x)
+    want = float(np.interp(v, prof.jerk_speeds, prof.jerk_values))
+    assert type(got) is float
+    assert (math.isnan(got) and math.isnan(want)) or got == want

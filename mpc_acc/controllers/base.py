@@ -49,7 +49,7 @@ class Observation:
     @property
     def has_leader(self) -> bool:
         """Whether a vehicle ahead is detected with finite, usable values."""
-        return all(math.isfinite(z) for z in (self.gap, self.v_l, self.a_l))
+        return math.isfinite(self.gap) and math.isfinite(self.v_l) and math.isfinite(self.a_l)
 
 
 @dataclass(frozen=True)

@@ -40,7 +40,7 @@ from __future__ import annotations
 
 import math
 
-from ..minimum_jerk import evaluate, quintic_coefficients
+from ..minimum_jerk import evaluate, quintic_coefficients, quintic_leading
 from .base import Command, Controller, ControllerConfig, Observation
 from .commands import clip_jerk
 
@@ -53,6 +53,21 @@ def leader_prediction(v_l: float, a_l: float, t: float) -> tuple[float, float, f
         t_stop = v_l / -a_l
         return v_l * t_stop / 2.0, 0.0, 0.0
     return v_l * t + 0.5 * a_l * t * t, v_l + a_l * t, a_l
+
+
+def _quintic_accel(v0: float, a0: float, xT: float, vT: float, aT: float, T: float, t: float) -> float:
+    """Acceleration at ``t`` of the minimum-jerk quintic to ``(xT, vT, aT)`` at ``T``.
+
+    :func:`~mpc_acc.minimum_jerk.quintic_coefficients` and
+    :func:`~mpc_acc.minimum_jerk.evaluate` for one state, in Python floats and the same
+    order of operations, without numpy's per-call cost (~100 us a step). Equal to
+    rounding: Python's ``T**5`` and numpy's differ in the last bit for ~15% of ``T``
+    (measured), so closed loops agree bit for bit on 5 of the 8 shipped scenarios and
+    to 1e-15 m/s^3 on the rest. Raises ``ZeroDivisionError`` or ``OverflowError``
+    where numpy would give inf.
+    """
+    c0, c1, c2 = quintic_leading(v0, a0, xT, vT, aT, T)
+    return float(((20.0 * c0 * t + 12.0 * c1) * t + 6.0 * c2) * t + 2.0 * (0.5 * a0))
 
 
 class MinJerkController(Controller):
@@ -120,10 +135,12 @@ class MinJerkController(Controller):
         T = self._remaining(obs, L, obs.v - obs.v_l)
         dx_l, vT, aT = leader_prediction(obs.v_l, obs.a_l, T)
         xT = obs.gap + dx_l - c.headway(vT, vT)
-        coef = quintic_coefficients(obs.v, obs.a, xT, vT, aT, T)
         h = min(c.dt, T)
-        _, _, a_next, _ = evaluate(coef, h)
-        return (float(a_next) - obs.a) / h, T
+        try:
+            a_next = _quintic_accel(float(obs.v), float(obs.a), float(xT), float(vT), float(aT), float(T), float(h))
+        except (ZeroDivisionError, OverflowError):  # numpy's inf/NaN semantics
+            a_next = float(evaluate(quintic_coefficients(obs.v, obs.a, xT, vT, aT, T), h)[2])
+        return (a_next - obs.a) / h, T
 
     def plan_cruise(self, obs: Observation) -> float:
         """Mean jerk over the next step of a minimum-jerk speed change to ``v_set``."""
@@ -154,7 +171,7 @@ class MinJerkController(Controller):
                 jerk, mode = j_follow, "follow"
         # Clipped to the reachable accelerations, then to the jerk limit: an acceleration already
         # outside the limits moves back at the jerk limit. A non-finite plan gives 0 unclipped.
-        cmd = clip_jerk(jerk, a, float(lim.jerk_limit(v)), c) if math.isfinite(jerk) else 0.0
+        cmd = clip_jerk(jerk, a, lim.jerk_limit_at(v), c) if math.isfinite(jerk) else 0.0
         if cmd != jerk:
             self.clipped += 1
         if self._t_arr is not None:

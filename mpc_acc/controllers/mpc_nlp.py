@@ -699,7 +699,7 @@ class MpcNlpController(Controller):
         return cmd
 
     def _jerk_limit(self, v: float) -> float:
-        return float(self.config.limits.jerk_limit(max(v, 0.0)))
+        return self.config.limits.jerk_limit_at(max(v, 0.0))
 
     def _clip(self, u: float, obs: Observation) -> float:
         """Clip to what keeps a within limits over one step, then to the jerk limit.

@@ -112,7 +112,7 @@ def braking_margin(gap: float, v: float, a: float, v_l: float, lim: LimitProfile
         Leader's deceleration [m/s^2], > 0.
     """
     D = -lim.a_min
-    J = float(lim.jerk_limit(v))
+    J = lim.jerk_limit_at(v)
     if not (math.isfinite(D) and math.isfinite(J)):
         return gap
     v = max(v, 0.0)
@@ -210,7 +210,7 @@ class SafetyShield(Controller):
         dx_l = max(obs.v_l, 0.0) * t_l - 0.5 * D_l * t_l**2
         v_l1 = max(obs.v_l - D_l * dt, 0.0)
         gap1 = obs.gap + dx_l - dx_f
-        J = float(lim.jerk_limit(obs.v))
+        J = lim.jerk_limit_at(obs.v)
         return braking_margin(gap1, v1, a1, v_l1, lim, D_l) - J * dt**3
 
     def _tracked(self, obs: Observation, prev_va: tuple[float, float]) -> Observation:
@@ -266,7 +266,7 @@ class SafetyShield(Controller):
             # inner law failed, so the shield does not trust the state it left.
             self.nan_commands += 1
             lim = self.config.limits
-            j_lim = float(lim.jerk_limit(obs.v)) if math.isfinite(float(lim.jerk_limit(obs.v))) else 2.5
+            j_lim = lim.jerk_limit_at(obs.v) if math.isfinite(lim.jerk_limit_at(obs.v)) else 2.5
             a_tgt = lim.a_min if math.isfinite(lim.a_min) else FALLBACK_DECEL
             cmd = Command(jerk=brake_jerk(obs.a, a_tgt, j_lim, self.config.dt), mode="fallback", solver_ok=False,
                           fallback=True, info=dict(cmd.info))
@@ -275,7 +275,7 @@ class SafetyShield(Controller):
         jerk = cmd.jerk
         lim = self.config.limits
         dt = self.config.dt
-        J = float(lim.jerk_limit(obs.v))
+        J = lim.jerk_limit_at(obs.v)
         if not math.isfinite(-lim.a_min) or not math.isfinite(J):
             return cmd
         # The comfort limits hold for every command the shield lets through. Not
