@@ -176,6 +176,23 @@ def test_step_falls_back_to_banded_path_when_map_rejects():
     np.testing.assert_allclose(plan.jerk, want.jerk, atol=1e-5 if exact else 5e-4)
 
 
+def test_no_map_with_a_speed_dependent_jerk_limit():
+    # iso-15622-2018's jerk limit depends on speed, so the jerk bounds change every step
+    # and a map's bounds would be stale: the path must stay off (and the run unchanged).
+    from mpc_acc.scenario import load_scenario
+    from mpc_acc.simulate import simulate
+
+    sc = load_scenario(PROBLEMS / "stop_and_go.toml", ["simulation.duration=30", "limits.profile=iso-15622-2018"])
+    assert not sc.config.limits.jerk_is_constant
+    runs = []
+    for on in (1, 0):
+        cfg = replace(sc.config, options={**sc.config.options, "parametric": on})
+        ctrl = MpcQpController(cfg)
+        runs.append((simulate(replace(sc, config=cfg), ctrl), ctrl))
+    assert runs[0][1].param_hits == 0 and runs[0][1].banded_hits > 0
+    np.testing.assert_array_equal(runs[0][0].jerk_cmd, runs[1][0].jerk_cmd)
+
+
 @pytest.mark.parametrize("scenario", ["leader_brake", "stop_and_go", "cut_in", "us06", "sine_leader"])
 def test_parametric_path_does_not_change_closed_loop(scenario):
     # Whole runs with and without the parametric path: the map is the banded solve in

@@ -612,7 +612,9 @@ class MpcQpController(Controller):
         self.closed_form_hits = 0
         # Parametric maps of recurring banded solves (parametric.py), the most recent last,
         # and the (key, P, active set) of the last banded solve that could have one.
-        self._param_on = bool(self._backend == "osqp" and self._opt["banded"] and self._opt["parametric"])
+        # A speed-dependent jerk limit moves the jerk bounds every step: no map then.
+        self._param_on = bool(self._backend == "osqp" and self._opt["banded"] and self._opt["parametric"]
+                              and self._jl_const)
         self._pmaps: list[parametric.ParametricMap] = []
         self._param_seen: tuple[Any, ...] | None = None
         self.param_hits = 0
