@@ -109,7 +109,8 @@ leader prediction is linear in the observation (no stop inside the horizon), its
 constraint rows, dual and optimality conditions are kept as a matrix times the nine
 numbers ``(1, gap0, v0, a0, v_l, a_l, v_l^2, v_l a_l, a_l^2)``; a step is then one
 mat-vec and one maximum, accepted only if every optimality check holds; counted by
-``param_hits``; needs ``banded``), ``fast_path`` (1: during
+``param_hits``; needs ``banded`` and a jerk limit that does not depend on speed, whose
+bounds would otherwise move every step), ``fast_path`` (1: during
 an approach, when the arrival is the horizon end, the closed-form optimum of the
 terminal regulator, :mod:`~mpc_acc.controllers.fastpath`, is used without any solver
 whenever its certificate shows that no inequality binds; it is then the QP's optimum;
