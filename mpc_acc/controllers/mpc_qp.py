@@ -1020,17 +1020,22 @@ class MpcQpController(Controller):
         self, key: tuple[float, int, float, int, float], t0: float, gap0: float, v0: float, a0: float,
         v_l: float, a_l: float, hs: FloatArray, tk: FloatArray, t_rem: float,
     ) -> Plan | None:
-        """The plan from the parametric map of ``key`` if one exists and certifies it (else None)."""
+        """The plan from a parametric map of ``key`` that certifies it (else None).
+
+        The maps of ``key`` (one per active set seen) are tried most recent first.
+        """
         Px = self._P_cache.get(key[:3])
+        t1 = time.perf_counter()
+        th: FloatArray | None = None
         for pm in reversed(self._pmaps):
-            if pm.key == key and pm.Px is Px:
+            if pm.key != key or pm.Px is not Px:
+                continue
+            if th is None:
+                th, th_norm = parametric.theta(gap0, v0, a0, max(v_l, 0.0), a_l)
+            out = pm.evaluate(th, th_norm)
+            if out is not None:
                 break
         else:
-            return None
-        t1 = time.perf_counter()
-        th, th_norm = parametric.theta(gap0, v0, a0, max(v_l, 0.0), a_l)
-        out = pm.evaluate(th, th_norm)
-        if out is None:
             return None
         zs, vl, al = pm.plan(out)
         self.param_hits += 1
