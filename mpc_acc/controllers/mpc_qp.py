@@ -1580,10 +1580,10 @@ class MpcQpController(Controller):
             idx = int(np.searchsorted(prev.t, t - prev.t0 + 1e-9, side="right")) - 1
             if 0 <= idx < self._N and math.isfinite(float(prev.jerk[idx])):
                 return float(prev.jerk[idx])
-        jl = float(self._jerk_limit(np.array([v]))[0])
+        jl = self._jl0 if self._jl_const else self.config.limits.jerk_limit_at(v)
         return braking_jerk(v, a, gap, v_l, jl, self.config)
 
     def _clip(self, jerk: float, v: float, a: float) -> float:
         """Clip to the accelerations reachable in one step, then to the jerk limit."""
-        jl = self._jl0 if self._jl_const else float(self._jerk_limit(np.array([max(v, 0.0)]))[0])
+        jl = self._jl0 if self._jl_const else self.config.limits.jerk_limit_at(max(v, 0.0))
         return clip_jerk(jerk, a, jl, self.config)

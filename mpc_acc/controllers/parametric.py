@@ -200,10 +200,10 @@ class ParametricMap:
 
 def _matmul(A: Any, X: FloatArray) -> FloatArray:
     """``A @ X`` for a CSC matrix and a dense C-ordered block (scipy's kernel, without its dispatch)."""
-    m, n = A.shape
-    out = np.zeros((m, X.shape[1]))
     if _csc_matvecs is None:  # pragma: no cover - older/newer scipy layout
         return np.asarray(A @ X, dtype=float)
+    m, n = A.shape
+    out = np.zeros((m, X.shape[1]))
     _csc_matvecs(m, n, X.shape[1], A.indptr, A.indices, A.data, np.ascontiguousarray(X).ravel(), out.ravel())
     return out
 

@@ -266,7 +266,8 @@ class SafetyShield(Controller):
             # inner law failed, so the shield does not trust the state it left.
             self.nan_commands += 1
             lim = self.config.limits
-            j_lim = lim.jerk_limit_at(obs.v) if math.isfinite(lim.jerk_limit_at(obs.v)) else 2.5
+            j_lim = lim.jerk_limit_at(obs.v)
+            j_lim = j_lim if math.isfinite(j_lim) else 2.5
             a_tgt = lim.a_min if math.isfinite(lim.a_min) else FALLBACK_DECEL
             cmd = Command(jerk=brake_jerk(obs.a, a_tgt, j_lim, self.config.dt), mode="fallback", solver_ok=False,
                           fallback=True, info=dict(cmd.info))
