@@ -1,16 +1,16 @@
 """mpc-acc: adaptive cruise control on the minimum-jerk driver model.
 
-The closed form (:mod:`mpc_acc.minimum_jerk`), the CasADi collocation OCP
-(:mod:`mpc_acc.collocation`) and their verification (:mod:`mpc_acc.verify`)
+The closed form (:mod:`mpc_acc.approach.closed_form`), the CasADi collocation OCP
+(:mod:`mpc_acc.approach.collocation`) and their verification (:mod:`mpc_acc.approach.verify`)
 solve the approach problem of Hiraoka et al. (2005).
 """
 
-from .collocation import CollocationResult, CollocationSettings, solve_collocation
-from .errors import InputError, MpcAccError, ParameterError, ProblemError, SolverError
-from .limits import PROFILES, LimitProfile, get_profile
-from .minimum_jerk import P_MONOTONE, P_STAR, ClosedForm, solve_closed_form
-from .problem import Approach, load_approach
-from .trajectory import Trajectory
+from mpc_acc.approach.closed_form import P_MONOTONE, P_STAR, ClosedForm, solve_closed_form
+from mpc_acc.approach.collocation import CollocationResult, CollocationSettings, solve_collocation
+from mpc_acc.approach.problem import Approach, load_approach
+from mpc_acc.approach.trajectory import Trajectory
+from mpc_acc.errors import InputError, MpcAccError, ParameterError, ProblemError, SolverError
+from mpc_acc.limits import PROFILES, LimitProfile, get_profile
 
 __version__ = "0.1.0"
 

@@ -16,8 +16,8 @@ from typing import Any
 
 import numpy as np
 
-from .errors import InputError, MpcAccError
-from .io import dumps_json, write_csv
+from mpc_acc.errors import InputError, MpcAccError
+from mpc_acc.io import dumps_json, write_csv
 
 __all__ = ["build_parser", "main"]
 
@@ -68,7 +68,7 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--out", default="reproduction", help="output folder (default: reproduction)")
     r.add_argument("--dt", type=float, default=0.01, help="step of the GM simulation [s]")
     r.add_argument("--json", action="store_true", help="print one JSON object")
-    from .bench import add_arguments as add_bench_arguments
+    from mpc_acc.tools.bench.runner import add_arguments as add_bench_arguments
 
     add_bench_arguments(sub.add_parser(
         "bench", help="time the controllers against do-mpc, after checking they agree with it",
@@ -78,13 +78,13 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def _cmd_bench(args: argparse.Namespace) -> int:
-    from .bench import run_from_args
+    from mpc_acc.tools.bench.runner import run_from_args
 
     return run_from_args(args)
 
 
 def _cmd_reproduce(args: argparse.Namespace) -> int:
-    from .reproduce import reproduce
+    from mpc_acc.tools.reproduce import reproduce
 
     if not (0.0 < args.dt <= 0.1):
         raise InputError(f"--dt = {args.dt} out of range (allowed: (0, 0.1] s)")
@@ -109,9 +109,9 @@ def _progress_bar(enabled: bool, total: int) -> Any:
 
 
 def _cmd_simulate(args: argparse.Namespace) -> int:
-    from .plotting import plot_run
-    from .scenario import load_scenario
-    from .simulate import simulate
+    from mpc_acc.closedloop.scenario import load_scenario
+    from mpc_acc.closedloop.simulation import simulate
+    from mpc_acc.tools.plotting import plot_run
 
     overrides = list(args.overrides)
     if args.controller:
@@ -156,11 +156,11 @@ def _fmt(x: float) -> str:
 
 
 def _cmd_solve(args: argparse.Namespace) -> int:
-    from .collocation import CollocationSettings, solve_collocation
-    from .minimum_jerk import solve_closed_form
-    from .plotting import plot_approach
-    from .problem import load_approach
-    from .trajectory import limit_violations
+    from mpc_acc.approach.closed_form import solve_closed_form
+    from mpc_acc.approach.collocation import CollocationSettings, solve_collocation
+    from mpc_acc.approach.problem import load_approach
+    from mpc_acc.approach.trajectory import limit_violations
+    from mpc_acc.tools.plotting import plot_approach
 
     if not 2 <= args.samples <= 1_000_000:
         raise InputError(f"--samples = {args.samples} out of range (allowed: integer in [2, 1000000])")
@@ -218,7 +218,7 @@ def _cmd_solve(args: argparse.Namespace) -> int:
 
 
 def _cmd_verify(args: argparse.Namespace) -> int:
-    from .verify import verify
+    from mpc_acc.approach.verify import verify
 
     rep = verify(args.files, args.overrides)
     if args.json:

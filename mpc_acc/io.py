@@ -16,7 +16,7 @@ from typing import IO, Any
 
 import numpy as np
 
-from .errors import InputError
+from mpc_acc.errors import InputError
 
 __all__ = ["atomic_write", "dumps_json", "to_jsonable", "write_csv", "write_json"]
 

@@ -26,7 +26,7 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 
-from .errors import ProblemError
+from mpc_acc.errors import ProblemError
 
 __all__ = ["PROFILES", "LimitProfile", "get_profile", "profile_names"]
 

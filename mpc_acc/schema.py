@@ -15,7 +15,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from .errors import InputError, ProblemError
+from mpc_acc.errors import InputError, ProblemError
 
 __all__ = ["Field", "Schema", "apply_overrides", "parse_override", "read_toml", "validate"]
 

@@ -7,7 +7,7 @@ The same as ``mpc-acc bench``. Exit status 0, 1 if a behaviour check failed, 2 f
 
 from __future__ import annotations
 
-from mpc_acc.bench import main
+from mpc_acc.tools.bench.runner import main
 
 if __name__ == "__main__":
     raise SystemExit(main())

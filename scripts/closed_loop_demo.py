@@ -13,7 +13,7 @@ from pathlib import Path
 
 os.environ.setdefault("MPLBACKEND", "Agg")
 
-from mpc_acc.compare import compare
+from mpc_acc.tools.compare import compare
 
 SCENARIOS = ("closed_loop_approach", "leader_brake", "stop_and_go", "sine_leader", "cut_in", "udds", "us06",
              "real_trip")

@@ -10,7 +10,7 @@ from pathlib import Path
 
 os.environ.setdefault("MPLBACKEND", "Agg")
 
-from mpc_acc.fuzz import fuzz
+from mpc_acc.tools.fuzz import fuzz
 
 ROOT = Path(__file__).resolve().parents[1]
 

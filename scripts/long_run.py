@@ -16,11 +16,11 @@ import numpy as np
 
 os.environ.setdefault("MPLBACKEND", "Agg")
 
+from mpc_acc.closedloop.leaders import Trace, TraceLeader, load_trace
+from mpc_acc.closedloop.scenario import Scenario
+from mpc_acc.closedloop.simulation import simulate
 from mpc_acc.controllers import ControllerConfig, make_controller
-from mpc_acc.leaders import Trace, TraceLeader, load_trace
 from mpc_acc.limits import PROFILES
-from mpc_acc.scenario import Scenario
-from mpc_acc.simulate import simulate
 
 CYCLES = ("udds", "us06", "hwfet", "wltc_3b", "tsdc_trip_42648")
 

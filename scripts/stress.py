@@ -15,8 +15,8 @@ from pathlib import Path
 
 os.environ.setdefault("MPLBACKEND", "Agg")
 
-from mpc_acc.fuzz import fuzz
-from mpc_acc.stress import stress
+from mpc_acc.tools.fuzz import fuzz
+from mpc_acc.tools.stress import stress
 
 ROOT = Path(__file__).resolve().parents[1]
 COLS = ("cases", "collisions", "limit_violations", "emergencies", "failures", "fallbacks", "nan", "crashes",

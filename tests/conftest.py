@@ -6,8 +6,8 @@ from pathlib import Path
 
 import pytest
 
+from mpc_acc.approach.problem import Approach
 from mpc_acc.limits import PROFILES
-from mpc_acc.problem import Approach
 
 ROOT = Path(__file__).resolve().parents[1]
 PROBLEMS = ROOT / "problems"

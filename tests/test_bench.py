@@ -11,11 +11,11 @@ import pytest
 pytest.importorskip("do_mpc")
 
 from mpc_acc import cli
-from mpc_acc.bench import BenchSettings, run_bench, write_outputs
 from mpc_acc.controllers import ControllerConfig, Observation
-from mpc_acc.controllers.dompc_ref import DoMpcController
-from mpc_acc.controllers.mpc_qp import MpcQpController
+from mpc_acc.controllers.mpc_qp.controller import MpcQpController
 from mpc_acc.errors import ParameterError
+from mpc_acc.tools.bench.dompc_ref import DoMpcController
+from mpc_acc.tools.bench.runner import BenchSettings, run_bench, write_outputs
 
 # A simple following case: 1 m/s faster than a constant-speed leader, 4 m beyond the
 # headway, accelerating slightly. Every constraint stays inactive over the plan.

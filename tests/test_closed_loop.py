@@ -9,13 +9,13 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from mpc_acc.approach.closed_form import solve_closed_form
+from mpc_acc.approach.problem import Approach
 from mpc_acc.cli import main
+from mpc_acc.closedloop.scenario import load_scenario
+from mpc_acc.closedloop.simulation import simulate
 from mpc_acc.controllers import ControllerConfig, Observation, make_controller
 from mpc_acc.errors import InputError
-from mpc_acc.minimum_jerk import solve_closed_form
-from mpc_acc.problem import Approach
-from mpc_acc.scenario import load_scenario
-from mpc_acc.simulate import simulate
 
 SCENARIOS = ["closed_loop_approach", "leader_brake", "stop_and_go", "sine_leader", "cut_in", "udds", "us06",
              "real_trip"]
@@ -151,8 +151,8 @@ def test_solver_statuses_count_every_step_and_the_fast_path(problems_dir):
 def test_minjerk_scalar_step_is_the_closed_form(v0, a0, xT, vT, aT, T):
     # minjerk's per-step quintic in Python floats against the vectorised closed form
     # (quintic_coefficients + evaluate): equal to rounding.
-    from mpc_acc.controllers.minjerk import _quintic_accel
-    from mpc_acc.minimum_jerk import evaluate, quintic_coefficients
+    from mpc_acc.approach.closed_form import evaluate, quintic_coefficients
+    from mpc_acc.controllers.drivers.minjerk import _quintic_accel
 
     h = min(0.1, T)
     got = _quintic_accel(v0, a0, xT, vT, aT, T, h)

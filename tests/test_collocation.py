@@ -8,12 +8,12 @@ import numpy as np
 import pytest
 from scipy.optimize import minimize_scalar
 
-from mpc_acc.collocation import CollocationSettings, get_ocp, solve_collocation
+from mpc_acc.approach.closed_form import solve_closed_form
+from mpc_acc.approach.collocation import CollocationSettings, get_ocp, solve_collocation
+from mpc_acc.approach.problem import Approach, load_approach
+from mpc_acc.approach.trajectory import limit_violations
 from mpc_acc.errors import InputError
 from mpc_acc.limits import PROFILES
-from mpc_acc.minimum_jerk import solve_closed_form
-from mpc_acc.problem import Approach, load_approach
-from mpc_acc.trajectory import limit_violations
 
 # The transcription is exact for a quadratic jerk (degree >= 3); what is left is
 # IPOPT's tolerance of 1e-12 on the KKT conditions, a few nm on these cases.

@@ -15,11 +15,11 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from mpc_acc.approach.closed_form import approach_coefficients, evaluate
 from mpc_acc.controllers import ControllerConfig, Observation, make_controller
-from mpc_acc.controllers.fastpath import LIMITS, certify, first_violation, terminal_regulator, terminal_weights
-from mpc_acc.controllers.mpc_qp import _DEFAULTS, leader_prediction
+from mpc_acc.controllers.mpc_qp.controller import _DEFAULTS, leader_prediction
+from mpc_acc.controllers.mpc_qp.fastpath import LIMITS, certify, first_violation, terminal_regulator, terminal_weights
 from mpc_acc.limits import PROFILES
-from mpc_acc.minimum_jerk import approach_coefficients, evaluate
 
 TOL = 1e-9
 

@@ -9,12 +9,12 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
+from mpc_acc.closedloop.leaders import ConstantSpeedLeader, PiecewiseAccelLeader
+from mpc_acc.closedloop.scenario import Scenario
+from mpc_acc.closedloop.simulation import simulate
 from mpc_acc.controllers import ControllerConfig, Observation, make_controller
 from mpc_acc.controllers.base import Command, Controller
-from mpc_acc.leaders import ConstantSpeedLeader, PiecewiseAccelLeader
 from mpc_acc.limits import PROFILES
-from mpc_acc.scenario import Scenario
-from mpc_acc.simulate import simulate
 
 JIS = PROFILES["jis-d0801"]
 MPCS = ["mpc-qp", "mpc-nlp"]
@@ -77,7 +77,7 @@ def test_nan_follower_state_does_not_crash(name):
 
 @pytest.mark.parametrize("name", MPCS)
 def test_cut_in_and_cut_out(name, problems_dir):
-    from mpc_acc.scenario import load_scenario
+    from mpc_acc.closedloop.scenario import load_scenario
 
     sc = load_scenario(problems_dir / "cut_in.toml", [f"controller.name={name}", "simulation.duration=35"])
     r = simulate(sc)

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from mpc_acc.fuzz import fuzz, mutations
+from mpc_acc.tools.fuzz import fuzz, mutations
 
 
 def test_fuzzed_inputs_end_cleanly(tmp_path, problems_dir):

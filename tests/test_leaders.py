@@ -12,9 +12,8 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from mpc_acc import leaders as leaders_mod
-from mpc_acc.errors import InputError, ProblemError
-from mpc_acc.leaders import (
+from mpc_acc.closedloop import leaders as leaders_mod
+from mpc_acc.closedloop.leaders import (
     BrakingLeader,
     ConstantSpeedLeader,
     CutInLeader,
@@ -26,8 +25,9 @@ from mpc_acc.leaders import (
     load_trace,
     trace_names,
 )
+from mpc_acc.errors import InputError, ProblemError
 
-DATA = Path(leaders_mod.__file__).parent / "data" / "drive_cycles"
+DATA = Path(leaders_mod.__file__).parents[1] / "data" / "drive_cycles"
 
 
 def _fine_integral(leader: Leader, t_end: float, n: int = 20001) -> tuple[np.ndarray, np.ndarray]:

@@ -10,7 +10,7 @@ import pytest
 from scipy.integrate import quad
 from scipy.optimize import minimize_scalar
 
-from mpc_acc.minimum_jerk import (
+from mpc_acc.approach.closed_form import (
     P_MONOTONE,
     P_STAR,
     approach_coefficients,
@@ -23,7 +23,7 @@ from mpc_acc.minimum_jerk import (
     quintic_coefficients,
     solve_closed_form,
 )
-from mpc_acc.problem import Approach
+from mpc_acc.approach.problem import Approach
 
 
 def paper_eq14(L, dv, da, al0, tau, tf):

@@ -8,23 +8,23 @@ from dataclasses import replace
 import pytest
 
 from mpc_acc.cli import main
+from mpc_acc.closedloop.leaders import ConstantSpeedLeader
+from mpc_acc.closedloop.scenario import Scenario
+from mpc_acc.closedloop.simulation import simulate
 from mpc_acc.controllers import ControllerConfig, Observation, make_controller
-from mpc_acc.controllers.delay import DelayBuffer
-from mpc_acc.controllers.gm import GMController, GMParams
-from mpc_acc.controllers.helly import HellyParams
-from mpc_acc.controllers.idm import IDMParams, idm_accel, idm_equilibrium_gap
+from mpc_acc.controllers.drivers.delay import DelayBuffer
+from mpc_acc.controllers.drivers.gm import GMController, GMParams
+from mpc_acc.controllers.drivers.helly import HellyParams
+from mpc_acc.controllers.drivers.idm import IDMParams, idm_accel, idm_equilibrium_gap
 from mpc_acc.errors import ParameterError
-from mpc_acc.leaders import ConstantSpeedLeader
 from mpc_acc.limits import PROFILES
-from mpc_acc.reproduce import (
+from mpc_acc.tools.reproduce import (
     SIMULATOR,
     gm_final_gap_no_delay,
     infer_simulator_speed,
     reproduce,
     run_gm,
 )
-from mpc_acc.scenario import Scenario
-from mpc_acc.simulate import simulate
 
 
 def _run(name, v0, gap0, v_l, duration, dt=0.05, **opts):
@@ -148,7 +148,7 @@ def test_bad_model_parameters_exit_2(problems_dir, capsys, controller, override,
 
 
 def test_model_parameters_reach_the_model(problems_dir):
-    from mpc_acc.scenario import load_scenario
+    from mpc_acc.closedloop.scenario import load_scenario
 
     sc = load_scenario(problems_dir / "closed_loop_approach.toml", ["idm.T=2.0", "gm.c=0.5"])
     assert sc.config.options["idm"].T == 2.0 and sc.config.options["gm"].c == 0.5

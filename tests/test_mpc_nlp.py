@@ -7,11 +7,11 @@ import math
 import numpy as np
 import pytest
 
+from mpc_acc.approach.closed_form import evaluate, quintic_coefficients, solve_closed_form
+from mpc_acc.approach.problem import Approach
 from mpc_acc.controllers.base import ControllerConfig, Observation
-from mpc_acc.controllers.mpc_nlp import MpcNlpController, leader_prediction
+from mpc_acc.controllers.mpc_nlp.controller import MpcNlpController, leader_prediction
 from mpc_acc.limits import PROFILES
-from mpc_acc.minimum_jerk import evaluate, quintic_coefficients, solve_closed_form
-from mpc_acc.problem import Approach
 
 PAPER = Approach(v_f0=20.0, a_f0=0.0, gap0=200.0, v_l0=10.0, a_l0=0.0, P=6.0, tau_d=1.0, p=2.367)
 OBS0 = Observation(t=0.0, v=20.0, a=0.0, gap=200.0, v_l=10.0, a_l=0.0)
@@ -177,7 +177,7 @@ def test_leader_stop_on_a_summed_stage_end_counts_as_stopped() -> None:
     # Ten 0.1 s stages sum to 0.9999999999999999 s, just below a 1 s stop: that stage end
     # must read "stopped" (v = a = 0), as in mpc-qp's prediction and do-mpc's reference,
     # not "still braking at v = 0" (a = a_l), whatever way the sum rounded.
-    from mpc_acc.controllers.mpc_qp import leader_prediction as qp_prediction
+    from mpc_acc.controllers.mpc_qp.controller import leader_prediction as qp_prediction
 
     tk = np.concatenate(([0.0], np.cumsum(np.full(10, 0.1))))
     assert tk[-1] < 1.0
@@ -276,8 +276,8 @@ def test_leader_brake_closed_loop_keeps_a_gap(problems_dir) -> None:
     needs 66.7 m plus ~12 m for its jerk-limited ramp to -3 m/s^2, so only a
     plan that brakes within about a second keeps a positive gap within the limits.
     """
-    from mpc_acc.scenario import load_scenario
-    from mpc_acc.simulate import simulate
+    from mpc_acc.closedloop.scenario import load_scenario
+    from mpc_acc.closedloop.simulation import simulate
 
     sc = load_scenario(problems_dir / "leader_brake.toml", ["controller.name=mpc-nlp", "simulation.duration=15"])
     # The bare controller, not the registry's safety-shielded one: the shield would hide the bug.

@@ -8,12 +8,12 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
+from mpc_acc.approach.closed_form import solve_closed_form
+from mpc_acc.approach.problem import Approach
 from mpc_acc.controllers.base import ControllerConfig, Observation
-from mpc_acc.controllers.mpc_qp import MpcQpController, Plan
+from mpc_acc.controllers.mpc_qp.controller import MpcQpController, Plan
 from mpc_acc.errors import ParameterError
 from mpc_acc.limits import PROFILES
-from mpc_acc.minimum_jerk import solve_closed_form
-from mpc_acc.problem import Approach
 
 APPROACH = Approach(v_f0=20, a_f0=0, gap0=200, v_l0=10, a_l0=0, P=6, tau_d=1.0, p=2.367)
 OBS0 = Observation(0.0, 20.0, 0.0, 200.0, 10.0, 0.0)
@@ -294,8 +294,8 @@ def test_time_gap_kept_in_closed_loop(name):
     # the soft constraint's sloppiness used to leave 0.9986 s on sine_leader).
     from pathlib import Path
 
-    from mpc_acc.scenario import load_scenario
-    from mpc_acc.simulate import simulate
+    from mpc_acc.closedloop.scenario import load_scenario
+    from mpc_acc.closedloop.simulation import simulate
 
     sc = load_scenario(Path(__file__).resolve().parents[1] / "problems" / f"{name}.toml")
     ctrl = MpcQpController(sc.config)  # unshielded: the controller's own behaviour
@@ -418,8 +418,8 @@ def test_closed_form_path_matches_qp_in_closed_loop(scenario):
     from dataclasses import replace
     from pathlib import Path
 
-    from mpc_acc.scenario import load_scenario
-    from mpc_acc.simulate import simulate
+    from mpc_acc.closedloop.scenario import load_scenario
+    from mpc_acc.closedloop.simulation import simulate
 
     path = Path(__file__).resolve().parents[1] / "problems" / f"{scenario}.toml"
     sc = load_scenario(path, ["simulation.duration=40"])

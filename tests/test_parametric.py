@@ -16,9 +16,9 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from mpc_acc.controllers import parametric
 from mpc_acc.controllers.base import ControllerConfig, Observation
-from mpc_acc.controllers.mpc_qp import MpcQpController, leader_prediction
+from mpc_acc.controllers.mpc_qp import parametric
+from mpc_acc.controllers.mpc_qp.controller import MpcQpController, leader_prediction
 from mpc_acc.limits import PROFILES
 
 PROBLEMS = Path(__file__).resolve().parents[1] / "problems"
@@ -179,8 +179,8 @@ def test_step_falls_back_to_banded_path_when_map_rejects():
 def test_no_map_with_a_speed_dependent_jerk_limit():
     # iso-15622-2018's jerk limit depends on speed, so the jerk bounds change every step
     # and a map's bounds would be stale: the path must stay off (and the run unchanged).
-    from mpc_acc.scenario import load_scenario
-    from mpc_acc.simulate import simulate
+    from mpc_acc.closedloop.scenario import load_scenario
+    from mpc_acc.closedloop.simulation import simulate
 
     sc = load_scenario(PROBLEMS / "stop_and_go.toml", ["simulation.duration=30", "limits.profile=iso-15622-2018"])
     assert not sc.config.limits.jerk_is_constant
@@ -199,8 +199,8 @@ def test_parametric_path_does_not_change_closed_loop(scenario):
     # another order of operations, so the runs must agree to rounding (not solver
     # tolerance), with the map answering a good share of the steps; stop_and_go also
     # exercises the capped-acceleration regime of an accelerating leader.
-    from mpc_acc.scenario import load_scenario
-    from mpc_acc.simulate import simulate
+    from mpc_acc.closedloop.scenario import load_scenario
+    from mpc_acc.closedloop.simulation import simulate
 
     sc = load_scenario(PROBLEMS / f"{scenario}.toml", ["simulation.duration=60"])
     runs = {}

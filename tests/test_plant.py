@@ -10,8 +10,8 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy.integrate import solve_ivp
 
+from mpc_acc.closedloop.plant import Follower, FollowerState, collision
 from mpc_acc.errors import InputError, ParameterError, ProblemError
-from mpc_acc.plant import Follower, FollowerState, collision
 
 
 def _close(s: FollowerState, x: float, v: float, a: float, tol: float = 1e-10) -> None:

@@ -9,9 +9,9 @@ from pathlib import Path
 
 import pytest
 
+from mpc_acc.approach.problem import load_approach
 from mpc_acc.cli import main
 from mpc_acc.errors import InputError, ProblemError
-from mpc_acc.problem import load_approach
 
 PAPER = """
 [follower]

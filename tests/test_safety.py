@@ -9,13 +9,13 @@ import pytest
 from hypothesis import HealthCheck, assume, given, settings
 from hypothesis import strategies as st
 
+from mpc_acc.closedloop.leaders import PiecewiseAccelLeader
+from mpc_acc.closedloop.scenario import Scenario
+from mpc_acc.closedloop.simulation import simulate
 from mpc_acc.controllers import ControllerConfig, Observation
 from mpc_acc.controllers.base import Command, Controller
 from mpc_acc.controllers.safety import SafetyShield, ShieldConfig, braking_margin
-from mpc_acc.leaders import PiecewiseAccelLeader
 from mpc_acc.limits import PROFILES
-from mpc_acc.scenario import Scenario
-from mpc_acc.simulate import simulate
 
 JIS = PROFILES["jis-d0801"]
 

@@ -16,8 +16,8 @@ from __future__ import annotations
 
 import importlib
 
-from ..errors import ParameterError
-from .base import Command, Controller, ControllerConfig, Observation
+from mpc_acc.controllers.base import Command, Controller, ControllerConfig, Observation
+from mpc_acc.errors import ParameterError
 
 __all__ = [
     "REGISTRY",
@@ -31,12 +31,12 @@ __all__ = [
 ]
 
 REGISTRY: dict[str, str] = {
-    "minjerk": "mpc_acc.controllers.minjerk:MinJerkController",
-    "mpc-qp": "mpc_acc.controllers.mpc_qp:MpcQpController",
-    "mpc-nlp": "mpc_acc.controllers.mpc_nlp:MpcNlpController",
-    "gm": "mpc_acc.controllers.gm:GMController",
-    "helly": "mpc_acc.controllers.helly:HellyController",
-    "idm": "mpc_acc.controllers.idm:IDMController",
+    "minjerk": "mpc_acc.controllers.drivers.minjerk:MinJerkController",
+    "mpc-qp": "mpc_acc.controllers.mpc_qp.controller:MpcQpController",
+    "mpc-nlp": "mpc_acc.controllers.mpc_nlp.controller:MpcNlpController",
+    "gm": "mpc_acc.controllers.drivers.gm:GMController",
+    "helly": "mpc_acc.controllers.drivers.helly:HellyController",
+    "idm": "mpc_acc.controllers.drivers.idm:IDMController",
 }
 """Controller name -> ``module:class`` (imported on first use)."""
 
@@ -109,6 +109,6 @@ def make_controller(name: str, config: ControllerConfig) -> Controller:
     shield = config.options.get("shield", name in SHIELDED)
     if shield is False or shield is None:
         return ctrl
-    from .safety import SafetyShield, ShieldConfig
+    from mpc_acc.controllers.safety import SafetyShield, ShieldConfig
 
     return SafetyShield(ctrl, shield if isinstance(shield, ShieldConfig) else None)

@@ -15,8 +15,8 @@ from abc import ABC, abstractmethod
 from dataclasses import dataclass, field
 from typing import Any
 
-from ..errors import ParameterError
-from ..limits import PROFILES, LimitProfile
+from mpc_acc.errors import ParameterError
+from mpc_acc.limits import PROFILES, LimitProfile
 
 __all__ = ["Command", "Controller", "ControllerConfig", "Observation"]
 

@@ -36,9 +36,9 @@ import math
 from dataclasses import dataclass
 from typing import Any
 
-from ..limits import LimitProfile
-from .base import Command, Controller, Observation
-from .commands import FALLBACK_DECEL, brake_jerk
+from mpc_acc.controllers.base import Command, Controller, Observation
+from mpc_acc.controllers.common.commands import FALLBACK_DECEL, brake_jerk
+from mpc_acc.limits import LimitProfile
 
 __all__ = ["SafetyShield", "ShieldConfig", "brake_jerk", "braking_margin"]
 

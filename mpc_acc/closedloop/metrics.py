@@ -1,0 +1,115 @@
+"""Safety and comfort metrics of a closed-loop run, and solver statistics."""
+
+from __future__ import annotations
+
+import math
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+if TYPE_CHECKING:
+    from mpc_acc.closedloop.simulation import SimResult
+    from mpc_acc.controllers import Controller
+
+__all__ = ["MIN_SPEED_TIME_GAP", "SETTLE_GAP_TOL", "SETTLE_SPEED_TOL", "compute_metrics", "solver_stats"]
+
+SETTLE_GAP_TOL = 1.0  # [m] |gap - S| within this (plus 5 % of S) counts as settled
+SETTLE_SPEED_TOL = 0.3  # [m/s] |v - v_l| within this counts as settled
+MIN_SPEED_TIME_GAP = 1.0  # [m/s] the time gap gap / v is measured only above this speed
+LIMIT_TOL = 1e-6  # numerical slack when counting limit violations
+
+
+def compute_metrics(res: SimResult) -> dict[str, Any]:
+    """Metrics of a run (see the keys below); every value is finite or ``None``.
+
+    Keys: ``collisions``, ``min_gap``, ``min_time_gap`` (above 1 m/s),
+    ``min_time_gap_settled`` (from the first step at which the time gap meets
+    the profile, ``t_time_gap_established``, on), ``time_gap_deficit_s`` and
+    ``longest_time_gap_deficit_s`` (time spent below the profile's time gap
+    after that, in all and in the longest stretch: the recovery from a cut-in),
+    ``min_ttc`` (closing only),
+    ``min_accel``, ``max_accel``, ``max_abs_jerk``, ``rms_jerk`` (realised),
+    ``limit_violations`` (steps where the commanded or the realised motion
+    breaks a limit, by kind), ``final_gap``, ``final_rel_speed``,
+    ``time_to_settle``.
+    """
+    lim = res.scenario.limits
+    dt = res.scenario.dt
+    out: dict[str, Any] = {"collisions": int(res.collision)}
+    if res.t.size == 0:
+        return {**out, "min_gap": 0.0}
+    v, a, gap, vl = res.v, res.a, res.gap, res.v_l
+    moving = v > MIN_SPEED_TIME_GAP
+    time_gap = np.where(moving, gap / np.maximum(v, 1e-9), np.inf)
+    closing = v - vl > 1e-6
+    ttc = np.where(closing, gap / np.maximum(v - vl, 1e-9), np.inf)
+    jerk = np.diff(a) / dt if a.size > 1 else np.zeros(1)
+    target = res.target_gap()
+    ok = (np.abs(gap - target) <= SETTLE_GAP_TOL + 0.05 * np.abs(target)) & (np.abs(v - vl) <= SETTLE_SPEED_TOL)
+    # Settled for good: from the first step after which every step is within tolerance.
+    bad = np.nonzero(~ok)[0]
+    settle_idx = 0 if bad.size == 0 else int(bad[-1]) + 1
+    settled = settle_idx < ok.size
+    # Established: from the first step at which the time gap meets the profile (always, below
+    # 1 m/s); it must hold from there on, except while recovering from a cut-in.
+    short = (time_gap < lim.time_gap - 1e-9) & moving
+    first = np.nonzero(~short)[0]
+    first_idx = int(first[0]) if first.size else ok.size
+    short[:first_idx] = False
+    longest, run = 0, 0
+    for flag in short:
+        run = run + 1 if flag else 0
+        longest = max(longest, run)
+    jl_v = lim.jerk_limit(v)
+    cmd_j = np.nan_to_num(res.jerk_cmd, nan=0.0)
+    viol = {
+        "commanded_accel": int(
+            np.sum((res.accel_cmd > lim.a_max + LIMIT_TOL) | (res.accel_cmd < lim.a_min - LIMIT_TOL))
+        ),
+        "commanded_jerk": int(np.sum(np.abs(cmd_j) > jl_v + LIMIT_TOL)),
+        "realised_accel": int(np.sum((a > lim.a_max + LIMIT_TOL) | (a < lim.a_min - LIMIT_TOL))),
+        "realised_jerk": int(np.sum(np.abs(jerk) > jl_v[: jerk.size] + LIMIT_TOL)),
+        "speed_negative": int(np.sum(v < -LIMIT_TOL)),
+    }
+    viol["total"] = sum(viol.values())
+
+    def fin(x: float) -> float | None:
+        return float(x) if math.isfinite(x) else None
+
+    out.update(
+        min_gap=float(np.min(gap)),
+        min_time_gap=fin(float(np.min(time_gap))),
+        min_time_gap_settled=fin(float(np.min(time_gap[first_idx:]))) if first_idx < ok.size else None,
+        time_gap_deficit_s=float(np.sum(short) * dt),
+        longest_time_gap_deficit_s=float(longest * dt),
+        t_time_gap_established=float(res.t[first_idx]) if first_idx < ok.size else None,
+        min_ttc=fin(float(np.min(ttc))),
+        min_accel=float(np.min(a)),
+        max_accel=float(np.max(a)),
+        max_abs_jerk=float(np.max(np.abs(jerk))),
+        rms_jerk=float(np.sqrt(np.mean(jerk**2))),
+        limit_violations=viol,
+        final_gap=float(gap[-1]),
+        final_rel_speed=float(v[-1] - vl[-1]),
+        time_to_settle=float(res.t[settle_idx]) if settled else None,
+    )
+    return out
+
+
+def solver_stats(res: SimResult, ctrl: Controller) -> dict[str, Any]:
+    """Steps, failures, fallbacks and step-time statistics of a run."""
+    st = res.step_time
+    return {
+        "steps": int(st.size),
+        "failures": int(getattr(ctrl, "failures", 0)),
+        "fallbacks": int(getattr(ctrl, "fallbacks", 0)),
+        "clipped": int(getattr(ctrl, "clipped", 0)),
+        "shield_overrides": int(getattr(ctrl, "overrides", 0)),
+        "emergencies": int(getattr(ctrl, "emergencies", 0)),
+        "bad_observations": int(getattr(ctrl, "bad_observations", 0)),
+        "track_held_steps": int(getattr(ctrl, "held_steps", 0)),
+        "median_step_s": float(np.median(st)) if st.size else 0.0,
+        "p95_step_s": float(np.percentile(st, 95)) if st.size else 0.0,
+        "max_step_s": float(np.max(st)) if st.size else 0.0,
+        "modes": {m: res.modes.count(m) for m in sorted(set(res.modes))},
+    }

@@ -1,0 +1,179 @@
+"""The analytic minimum-jerk law: the quintic of Eq. 14 replanned every step.
+
+Every step the controller solves the paper's approach problem from the
+current state: a quintic to the target following state (gap = S of Eq. 12,
+zero relative speed and acceleration) at the arrival time, against the
+leader predicted with constant acceleration. It commands the quintic's mean
+jerk over the next step, so the acceleration at the end of the step is the
+plan's.
+
+Arrival time
+------------
+``arrival = "fixed"``: ``t_arr = t0 + p L / dv`` is set at engagement (the
+first step with a leader in range, ``dv > 0`` and ``L > 0``) and the horizon
+shrinks. The controller engages anew (from the current state) when the
+leader leaves the prediction made at engagement: its acceleration changes by
+more than 0.3 m/s^2, or the gap jumps by more than 1 m (a cut-in).
+``arrival = "replan"``: ``T = p L / dv`` is recomputed every step.
+
+Defined behaviour where the law has no reaching time
+----------------------------------------------------
+``dv <= 0`` (not closing), ``L <= 0`` (already inside the target headway),
+or less than one step before the planned arrival: the horizon is
+``T_reg = 4 s`` (option ``regulation_time``), so the law regulates towards the
+target with a receding horizon and never divides by zero. ``dv ~ 0`` makes
+``p L / dv`` huge; the horizon is capped at ``T_max = 120 s`` (``max_time``). The leader prediction
+stops at zero speed: a quintic that would run past the leader's stop uses the
+stopped leader's position as the target.
+
+Free cruise (no leader, or one beyond ``detection_range``): a minimum-jerk
+change of speed to ``v_set`` (position free, so the jerk is linear), over
+``max(T_reg, 2 |v_set - v| / 1 m/s^2)``. With a leader in range the
+controller takes the smaller of the following and the cruise jerk, which
+makes the hand-over continuous.
+
+The command is clipped to the jerk limit and to what keeps the acceleration
+within the limits after one step; the clip is counted (``self.clipped``).
+"""
+
+from __future__ import annotations
+
+import math
+
+from mpc_acc.approach.closed_form import evaluate, quintic_coefficients, quintic_leading
+from mpc_acc.controllers.base import Command, Controller, ControllerConfig, Observation
+from mpc_acc.controllers.common.commands import clip_jerk
+
+__all__ = ["MinJerkController", "leader_prediction"]
+
+
+def leader_prediction(v_l: float, a_l: float, t: float) -> tuple[float, float, float]:
+    """Leader displacement, speed and acceleration after ``t`` with constant ``a_l``, stopping at 0."""
+    if a_l < 0.0 and v_l + a_l * t < 0.0:
+        t_stop = v_l / -a_l
+        return v_l * t_stop / 2.0, 0.0, 0.0
+    return v_l * t + 0.5 * a_l * t * t, v_l + a_l * t, a_l
+
+
+def _quintic_accel(v0: float, a0: float, xT: float, vT: float, aT: float, T: float, t: float) -> float:
+    """Acceleration at ``t`` of the minimum-jerk quintic to ``(xT, vT, aT)`` at ``T``.
+
+    :func:`~mpc_acc.approach.closed_form.quintic_coefficients` and
+    :func:`~mpc_acc.approach.closed_form.evaluate` for one state, in Python floats and the same
+    order of operations, without numpy's per-call cost (~100 us a step). Equal to
+    rounding: Python's ``T**5`` and numpy's differ in the last bit for ~15% of ``T``
+    (measured), so closed loops agree bit for bit on 5 of the 8 shipped scenarios and
+    to 1e-15 m/s^3 on the rest. Raises ``ZeroDivisionError`` or ``OverflowError``
+    where numpy would give inf.
+    """
+    c0, c1, c2 = quintic_leading(v0, a0, xT, vT, aT, T)
+    return float(((20.0 * c0 * t + 12.0 * c1) * t + 6.0 * c2) * t + 2.0 * (0.5 * a0))
+
+
+class MinJerkController(Controller):
+    """The closed-form minimum-jerk driver model as a controller.
+
+    Parameters
+    ----------
+    config : ControllerConfig
+        ``p``, ``P``, ``tau_d``, ``d``, ``d_l``, ``arrival``, ``v_set``,
+        ``detection_range``, ``limits`` and ``dt`` are used.
+    """
+
+    name = "minjerk"
+
+    def __init__(self, config: ControllerConfig) -> None:
+        super().__init__(config)
+        self.t_reg = float(config.options.get("regulation_time", 4.0))
+        self.t_max = float(config.options.get("max_time", 120.0))
+        self.failures = 0
+        self.fallbacks = 0
+        self.clipped = 0
+        self._t_arr: float | None = None
+        self._a_l_eng = 0.0
+        self._prev: tuple[float, float, float] | None = None
+
+    def reset(self, obs: Observation) -> None:
+        """Forget the planned arrival."""
+        self._t_arr = None
+        self._prev = None
+        self.failures = self.fallbacks = self.clipped = 0
+
+    def _changed(self, obs: Observation) -> bool:
+        """Whether the leader left the prediction made at engagement (a new braking, a cut-in)."""
+        prev, self._prev = self._prev, (obs.gap, obs.v, obs.v_l)
+        if self._t_arr is None:
+            return False
+        if abs(obs.a_l - self._a_l_eng) > 0.3:
+            return True
+        if prev is None:
+            return False
+        expected = prev[0] + 0.5 * (prev[2] + obs.v_l - prev[1] - obs.v) * self.config.dt
+        return abs(obs.gap - expected) > 1.0
+
+    def _remaining(self, obs: Observation, L: float, dv: float) -> float:
+        c = self.config
+        law = c.p * L / dv if (dv > 1e-9 and L > 0.0) else math.inf
+        if c.arrival == "fixed":
+            if self._changed(obs):
+                self._t_arr = None  # the prediction made at engagement no longer holds
+            if self._t_arr is None and math.isfinite(law):
+                self._t_arr = obs.t + law
+                self._a_l_eng = obs.a_l
+            rem = self._t_arr - obs.t if self._t_arr is not None else math.inf
+        else:
+            rem = law
+        if rem < c.dt or not math.isfinite(rem):
+            # Arrived, or no reaching time: regulate over a receding horizon.
+            rem = self.t_reg
+        return min(rem, self.t_max)
+
+    def plan_follow(self, obs: Observation) -> tuple[float, float]:
+        """Mean jerk over the next step of the following quintic, and its horizon [s]."""
+        c = self.config
+        L = obs.gap - c.headway(obs.v_l, obs.v_l)
+        T = self._remaining(obs, L, obs.v - obs.v_l)
+        dx_l, vT, aT = leader_prediction(obs.v_l, obs.a_l, T)
+        xT = obs.gap + dx_l - c.headway(vT, vT)
+        h = min(c.dt, T)
+        try:
+            a_next = _quintic_accel(float(obs.v), float(obs.a), float(xT), float(vT), float(aT), float(T), float(h))
+        except (ZeroDivisionError, OverflowError):  # numpy's inf/NaN semantics
+            a_next = float(evaluate(quintic_coefficients(obs.v, obs.a, xT, vT, aT, T), h)[2])
+        return (a_next - obs.a) / h, T
+
+    def plan_cruise(self, obs: Observation) -> float:
+        """Mean jerk over the next step of a minimum-jerk speed change to ``v_set``."""
+        c = self.config
+        T = max(self.t_reg, 2.0 * abs(c.v_set - obs.v) / 1.0)
+        # v(t) = v + a t + k2 t^2 + k3 t^3 with v(T) = v_set, a(T) = 0 (position free).
+        dv = c.v_set - obs.v - obs.a * T
+        k3 = (obs.a * T - 2.0 * dv) / T**3
+        k2 = (dv - k3 * T**3) / T**2
+        h = min(c.dt, T)
+        a_next = obs.a + 2.0 * k2 * h + 3.0 * k3 * h * h
+        return (a_next - obs.a) / h
+
+    def step(self, obs: Observation) -> Command:
+        """The jerk for the next step (never NaN)."""
+        c = self.config
+        lim = c.limits
+        v = obs.v if math.isfinite(obs.v) else 0.0
+        a = obs.a if math.isfinite(obs.a) else 0.0
+        obs = Observation(obs.t, v, a, obs.gap, obs.v_l, obs.a_l)
+        jerk = self.plan_cruise(obs)
+        mode = "cruise"
+        info: dict[str, float] = {}
+        if obs.has_leader and obs.gap <= c.detection_range:
+            j_follow, T = self.plan_follow(obs)
+            info["horizon_s"] = T
+            if j_follow < jerk:
+                jerk, mode = j_follow, "follow"
+        # Clipped to the reachable accelerations, then to the jerk limit: an acceleration already
+        # outside the limits moves back at the jerk limit. A non-finite plan gives 0 unclipped.
+        cmd = clip_jerk(jerk, a, lim.jerk_limit_at(v), c) if math.isfinite(jerk) else 0.0
+        if cmd != jerk:
+            self.clipped += 1
+        if self._t_arr is not None:
+            info["t_arrival"] = self._t_arr
+        return Command(jerk=cmd, mode=mode, info=info)

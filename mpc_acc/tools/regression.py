@@ -1,0 +1,103 @@
+"""The regression harness's runs and comparison (kept importable from either layout)."""
+
+from __future__ import annotations
+
+import platform
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from mpc_acc.catalog import scenario_names, shipped_path
+from mpc_acc.closedloop.scenario import load_scenario
+from mpc_acc.closedloop.simulation import simulate
+from mpc_acc.controllers import controller_names
+
+ARRAYS = ("t", "x", "v", "a", "gap", "x_l", "v_l", "a_l", "jerk_cmd", "accel_cmd")
+"""The :class:`SimResult` arrays compared (``step_time`` is wall time and is not)."""
+
+COUNTS = ("failures", "fallbacks", "clipped", "shield_overrides", "emergencies", "bad_observations",
+          "track_held_steps", "leader_held_steps", "leader_lost_steps", "statuses", "modes")
+"""The solver statistics compared (every count; not the timings)."""
+
+def runs() -> list[tuple[str, str, str, tuple[str, ...]]]:
+    """``(key, scenario, controller, overrides)`` of every run of the harness."""
+    out: list[tuple[str, str, str, tuple[str, ...]]] = []
+    for scn in scenario_names():
+        for ctrl in controller_names():
+            out.append((f"{scn}/{ctrl}", scn, ctrl, ()))
+        # the cached-KKT path answers at a coarse step
+        out.append((f"{scn}/mpc-qp/dt0.2", scn, "mpc-qp", ("simulation.dt=0.2",)))
+    # a qpsolvers backend
+    out.append(("leader_brake/mpc-qp/clarabel", "leader_brake", "mpc-qp", ("controller.solver=clarabel",)))
+    return out
+
+
+def run_all(duration: float | None = None,
+            progress: Callable[[str], None] | None = None) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
+    """Run the harness: arrays keyed ``run|array`` and the metadata (counts, versions)."""
+    import casadi
+    import osqp
+    import scipy
+
+    arrays: dict[str, np.ndarray] = {}
+    meta: dict[str, Any] = {"runs": {}, "versions": {
+        "python": platform.python_version(), "numpy": np.__version__, "scipy": getattr(scipy, "__version__", "?"),
+        "osqp": getattr(osqp, "__version__", "?"), "casadi": getattr(casadi, "__version__", "?")}}
+    for key, scn, ctrl, overrides in runs():
+        extra = list(overrides)
+        if duration is not None:
+            extra.append(f"simulation.duration={duration}")
+        res = simulate(load_scenario(shipped_path(scn), extra), ctrl)
+        for name in ARRAYS:
+            arrays[f"{key}|{name}"] = np.asarray(getattr(res, name), dtype=np.float64)
+        meta["runs"][key] = {"collision": res.collision, **{c: res.solver.get(c) for c in COUNTS}}
+        if progress is not None:
+            progress(key)
+    return arrays, meta
+
+
+@dataclass
+class Report:
+    """Outcome of :func:`compare_runs`."""
+
+    total: int = 0
+    identical: int = 0
+    status_equal: int = 0
+    lines: list[str] = field(default_factory=list)
+    max_diff: dict[str, float] = field(default_factory=dict)
+
+    @property
+    def ok(self) -> bool:
+        """Every run bit-identical with equal counts."""
+        return self.identical == self.total and self.status_equal == self.total
+
+
+def compare_runs(old: dict[str, np.ndarray], old_meta: dict[str, Any],
+                 new: dict[str, np.ndarray], new_meta: dict[str, Any]) -> Report:
+    """Compare two harness outputs run by run."""
+    rep = Report()
+    for key in sorted(set(old_meta["runs"]) | set(new_meta["runs"])):
+        rep.total += 1
+        if key not in old_meta["runs"] or key not in new_meta["runs"]:
+            rep.lines.append(f"{key}: only in {'new' if key in new_meta['runs'] else 'old'}")
+            continue
+        worst, same = 0.0, True
+        for name in ARRAYS:
+            a, b = old[f"{key}|{name}"], new[f"{key}|{name}"]
+            if a.shape != b.shape:
+                same, worst = False, np.inf
+                continue
+            if not np.array_equal(a, b, equal_nan=True):
+                same = False
+                with np.errstate(invalid="ignore"):
+                    worst = max(worst, float(np.nanmax(np.abs(a - b))))
+        rep.max_diff[key] = worst
+        counts_same = old_meta["runs"][key] == new_meta["runs"][key]
+        rep.identical += same
+        rep.status_equal += counts_same
+        if not same or not counts_same:
+            rep.lines.append(f"{key}: {'identical' if same else f'max |diff| {worst:.3g}'}; counts "
+                             + ("equal" if counts_same else f"{old_meta['runs'][key]} -> {new_meta['runs'][key]}"))
+    return rep
