@@ -1,0 +1,121 @@
+"""The horizon of the minimum-jerk laws: reaching time, stage grid and terminal stiffness.
+
+Reaching time (the paper's ``tf = p L / dv``): the time to close the excess gap
+``L = gap - S(v_l, v_l)`` at the relative speed ``dv = v - v_l``. It exists only
+while closing in (``dv > 0``) from outside the target headway (``L > 0``)::
+
+    t_rem = reaching_time(v - v_l, gap - S_eq, p=2.367, t_max=60.0)   # 0: none
+    T_h = horizon_length(t_rem, N, dt)               # max(t_rem, N dt)
+    hs = stage_lengths(T_h, N, dt)                   # dt, then N - 1 equal stages
+    tk = stage_times(hs)                             # [0, cumsum(hs)]
+    k_g, k_v, k_a = terminal_stiffness(T_h, gain)    # gain * (720/T^5, 192/T^3, 9/T)
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import numpy.typing as npt
+
+__all__ = ["ARRIVAL_TOL", "horizon_length", "reaching_time", "stage_lengths", "stage_times", "terminal_stiffness",
+           "untracked_stages"]
+
+FloatArray = npt.NDArray[np.float64]
+
+ARRIVAL_TOL = 1e-9  # [s]
+"""A stage ending within this of the arrival counts as ending at it (tracked): stage-end
+times are cumulative sums and the arrival often falls on one."""
+
+
+def reaching_time(dv: float, L: float, p: float, t_max: float = math.inf, dv_min: float = 0.0) -> float:
+    """``p L / dv`` capped at ``t_max`` [s]; 0 when no reaching time exists.
+
+    Parameters
+    ----------
+    dv : float
+        Closing speed ``v - v_l`` [m/s].
+    L : float
+        Excess gap ``gap - S(v_l, v_l)`` [m].
+    p : float
+        Reaching-time factor (Hiraoka et al.: 2.367) [-].
+    t_max : float, optional
+        Cap [s]: as ``dv -> 0+`` the time blows up (mpc-qp: ``t_arrival_max``).
+    dv_min : float, optional
+        Smallest closing speed that counts [m/s] (``dv > dv_min`` is required).
+
+    Returns
+    -------
+    float
+        The reaching time, or 0.0 when ``dv <= dv_min`` or ``L <= 0``.
+    """
+    if dv > dv_min and L > 0.0:
+        return min(p * L / dv, t_max)
+    return 0.0
+
+
+def horizon_length(t_rem: float, N: int, dt: float) -> float:
+    """Horizon ``max(t_rem, N dt)`` [s]: the remaining approach, at least N control steps."""
+    return max(t_rem, N * dt)
+
+
+def stage_lengths(T_h: float, N: int, dt: float, uniform: bool = False) -> FloatArray:
+    """Stage lengths over a horizon ``T_h >= N dt`` [s], shape (N,).
+
+    The first stage is one control step and the other ``N - 1`` share the rest
+    equally, so the first planned jerk is exactly the jerk held over the applied
+    step. With N equal stages of ``T_h / N`` (``uniform``) the stage-mean jerk is
+    applied over only the first ``dt`` and the closed loop leads the quintic by
+    ``(h - dt) / 2`` (measured on the paper's approach with mpc-qp: 0.43 m gap,
+    0.034 m/s speed error against 0.01 m and 0.001 m/s with this grid); mpc-nlp
+    measured its first constraints one long stage late with it.
+    """
+    if uniform:
+        return np.full(N, T_h / N)
+    hs = np.full(N, (T_h - dt) / (N - 1))
+    hs[0] = dt
+    return hs
+
+
+def stage_times(hs: FloatArray, t_end: float | None = None) -> FloatArray:
+    """Stage-end times ``[0, h_0, h_0 + h_1, ...]`` [s], shape (N+1,).
+
+    Parameters
+    ----------
+    hs : ndarray, shape (N,)
+        Stage lengths.
+    t_end : float, optional
+        Pin the last time to this value (the cumulative sum rounds; mpc-nlp pins
+        it to ``T_h``; mpc-qp keeps the sum).
+    """
+    tk = np.zeros(hs.shape[0] + 1)
+    np.add.accumulate(hs, out=tk[1:])
+    if t_end is not None:
+        tk[-1] = t_end
+    return tk
+
+
+def untracked_stages(tk: FloatArray, t_rem: float) -> int:
+    """Number of stages that end before the arrival ``t_rem`` (not tracked), within :data:`ARRIVAL_TOL`.
+
+    Parameters
+    ----------
+    tk : ndarray, shape (N+1,)
+        Stage-end times, increasing [s].
+    t_rem : float
+        Remaining time to the arrival [s]; 0 or less: every stage is tracked.
+    """
+    return int(np.count_nonzero(tk[1:] < t_rem - ARRIVAL_TOL)) if t_rem > 0.0 else 0
+
+
+def terminal_stiffness(T: float, gain: float = 1.0) -> tuple[float, float, float]:
+    """``gain`` times the minimum-jerk stiffness against a terminal error over ``T``: ``720/T^5, 192/T^3, 9/T``.
+
+    The diagonal of the inverse Gramian of the triple integrator over ``T``: the
+    jerk cost of removing a unit terminal error in gap [m], speed [m/s] and
+    acceleration [m/s^2]. A terminal weight ``gain`` times this leaves an error of
+    about ``1 / gain`` of what jerk-free coasting would, whatever ``T`` is, and the
+    QP stays well scaled (fixed weights would be 1e9 times too stiff at T = 44 s).
+    Evaluated as ``gain * 720 / T**5`` (gain first), as the controllers always did.
+    """
+    return gain * 720.0 / T**5, gain * 192.0 / T**3, gain * 9.0 / T
