@@ -17,7 +17,8 @@ from hypothesis import strategies as st
 
 from mpc_acc.approach.closed_form import approach_coefficients, evaluate
 from mpc_acc.controllers import ControllerConfig, Observation, make_controller
-from mpc_acc.controllers.mpc_qp.controller import _DEFAULTS, leader_prediction
+from mpc_acc.controllers.common.prediction import leader_prediction
+from mpc_acc.controllers.mpc_qp.options import MpcQpOptions
 from mpc_acc.controllers.mpc_qp.fastpath import LIMITS, certify, first_violation, terminal_regulator, terminal_weights
 from mpc_acc.limits import PROFILES
 
@@ -78,7 +79,8 @@ def _rel(x, ref):
 
 
 # mpc-qp may itself call this module (option fast_path); the oracle is its QP solvers.
-QP_ONLY = {"fast_path": 0} if "fast_path" in _DEFAULTS else {}
+DEFAULTS = MpcQpOptions().to_dict()
+QP_ONLY = {"fast_path": 0}
 
 
 def _cfg(limits="jis-d0801", v_set=30.0, **options):
@@ -88,8 +90,7 @@ def _cfg(limits="jis-d0801", v_set=30.0, **options):
 
 def _qp_inputs(cfg, plan, obs):
     """The fast path's inputs for mpc-qp's approach-phase QP of ``plan`` (from the module's formulas)."""
-    o = dict(_DEFAULTS)
-    o.update({k: v for k, v in cfg.options.items() if k in _DEFAULTS})
+    o = MpcQpOptions.from_mapping(cfg.options, owner="mpc-qp").to_dict()
     hs, tk = plan.h, plan.t
     T = float(np.sum(hs))
     xl, vl, al = leader_prediction(obs.v_l, obs.a_l, tk, o["leader_accel_time"])
@@ -216,7 +217,7 @@ def test_matches_mpc_qp_along_closed_loop_approach():
     for i in range(30):
         obs = Observation(i * dt, v, a, xl - x, 10.0, 0.0)
         cmd = ctrl.step(obs)
-        plan = ctrl._last_plan
+        plan = ctrl.last_plan
         assert cmd.solver_ok and plan is not None and plan.t0 == obs.t and plan.t_rem >= 5.0
         args, bounds = _qp_inputs(cfg, plan, obs)
         fast = terminal_regulator(*args)
@@ -233,7 +234,6 @@ def test_matches_mpc_qp_along_closed_loop_approach():
     assert worst_u < 1e-11 and worst_gap < 1e-9, (worst_u, worst_gap)
 
 
-@pytest.mark.skipif("fast_path" not in _DEFAULTS, reason="mpc-qp without the fast_path option")
 @pytest.mark.parametrize("name", sorted(APPROACHES))
 def test_mpc_qp_fast_path_option_matches_its_qp(name):
     # With mpc-qp's own use of this module switched on, the plan comes from the closed

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import math
-from types import SimpleNamespace
 
 import numpy as np
 import pytest
@@ -50,8 +49,8 @@ def _run(ctrl, x, v, a, xl, vl, al, dt, steps):
         assert j is not None and math.isfinite(j)
         for k, val in zip(("t", "gap", "v", "a", "jerk", "vl"), (t, xl - x, v, a, j, vl), strict=True):
             out[k].append(val)
-        if ctrl._last_plan is not None and cmd.solver_ok:
-            out["plan_a"].append(ctrl._last_plan.a)
+        if ctrl.last_plan is not None and cmd.solver_ok:
+            out["plan_a"].append(ctrl.last_plan.a)
         x, v, a = _advance(x, v, a, j, dt)
         xl, vl, _ = _advance(xl, vl, alr, 0.0, dt)
     out["gap"].append(xl - x)
@@ -113,56 +112,47 @@ def test_first_plan_oracle_can_fail():
 def test_stage_shift_permutation():
     # The warm start of a step on the uniform grid is the last solution advanced by one
     # stage: state k+1 becomes state k, jerk/slack k+1 become k, the last stage repeats.
-    ctrl = MpcQpController(_cfg())
-    N, n, m = ctrl._N, ctrl._n, ctrl._m
+    lay = MpcQpController(_cfg()).layout
+    N, n, m = lay.N, lay.n, lay.m
     z = np.arange(n, dtype=float)
-    zs = z[ctrl._perm_x]
+    zs = z[lay.perm_x]
     for i in range(3):
         np.testing.assert_array_equal(zs[i:3 * N:3], z[3 + i:3 * (N + 1):3])
         assert zs[3 * N + i] == z[3 * N + i]
-    for start in (ctrl._iu, ctrl._isg, ctrl._isv):
+    for start in (lay.iu, lay.isg, lay.isv):
         np.testing.assert_array_equal(zs[start:start + N - 1], z[start + 1:start + N])
         assert zs[start + N - 1] == z[start + N - 1]
-    assert sorted(set(ctrl._perm_y.tolist())) == list(range(m)) or ctrl._perm_y.size == m
-    y = np.arange(m, dtype=float)[ctrl._perm_y]
-    r = ctrl._r_tg
-    np.testing.assert_array_equal(y[r:r + N - 1], np.arange(r + 1, r + N))
+    y = np.arange(m, dtype=float)[lay.perm_y]
+    np.testing.assert_array_equal(y[0:3], [0.0, 1.0, 2.0])  # the initial state does not move
+    for block in lay.blocks.values():
+        if block.name == "init":
+            continue
+        # Every block moves by one stage (its per-stage rows), the last stage repeated.
+        w, r = block.per_stage, block.start
+        np.testing.assert_array_equal(y[r:block.stop - w], np.arange(r + w, block.stop))
+        np.testing.assert_array_equal(y[block.stop - w:block.stop], np.arange(block.stop - w, block.stop))
 
 
-def test_matrices_not_updated_in_steady_following(monkeypatch):
+def test_matrices_not_updated_in_steady_following():
     # After the arrival (grid fixed at N dt) behind a constant-speed leader neither P nor
     # A changes, so OSQP must not be asked to refactorise (each update costs ~30 us). The
-    # banded direct path is off: it would answer these steps without OSQP.
-    cfg = _cfg("jis-d0801", options={"banded": 0})
+    # direct paths are off: they would answer these steps without OSQP.
+    cfg = _cfg("jis-d0801", options={"banded": 0, "kkt_cache": 0})
     ctrl = MpcQpController(cfg)
     gap = cfg.headway(15.0, 15.0)
     obs = Observation(0.0, 15.0, 0.0, gap, 15.0, 0.0)
     ctrl.reset(obs)
     ctrl.step(obs)
     ctrl.step(Observation(0.1, 15.0, 0.0, gap, 15.0, 0.0))
-    calls = []
-    for s in ctrl._solvers:
-        core = s._solver
-        monkeypatch.setattr(s, "_solver", SimpleNamespace(
-            update_data_mat=lambda *a, **k: calls.append(1), update_data_vec=core.update_data_vec,
-            warm_start=core.warm_start, solve=core.solve, info=None, solution=None))
-        monkeypatch.setattr(ctrl, "_osqp_solve", _real_osqp_solve(ctrl, core))
+    osqp = ctrl.paths["osqp"]
+    before = osqp.matrix_updates
     for i in range(2, 12):
         cmd = ctrl.step(Observation(0.1 * i, 15.0, 0.0, gap, 15.0, 0.0))
-        assert cmd.solver_ok
-    assert calls == []
+        assert cmd.solver_ok and cmd.info["status"] == "solved"
+    assert osqp.matrix_updates == before
     # A different leader speed (another slope) must update P.
     ctrl.step(Observation(1.2, 15.0, 0.0, gap, 17.0, 0.0))
-    assert calls == [1]
-
-
-def _real_osqp_solve(ctrl, core):
-    def run(which):
-        core.solve()
-        info, sol = core.info, core.solution
-        return (int(info.status_val), str(info.status), int(info.iter), int(info.status_polish),
-                np.array(sol.x, dtype=float), np.array(sol.y, dtype=float))
-    return run
+    assert osqp.matrix_updates == before + 1
 
 
 @pytest.mark.parametrize(("regulate_inside", "tol_gap", "tol_v"), [(0.0, 0.05, 0.005), (1.0, 0.05, 0.03)])
@@ -250,17 +240,17 @@ def test_solver_fault_gives_finite_fallback(monkeypatch, fault):
     ctrl.reset(OBS0)
     first = ctrl.step(OBS0)
     assert first.solver_ok and not first.fallback
-    monkeypatch.setattr(ctrl, "_osqp_solve", fault)
+    monkeypatch.setattr(ctrl.paths["osqp"], "run", fault)
     obs = Observation(0.1, 20.0, 0.0, 199.0, 10.0, 0.0)
     cmd = ctrl.step(obs)
     assert cmd.fallback and not cmd.solver_ok and cmd.mode == "fallback"
     assert cmd.jerk is not None and math.isfinite(cmd.jerk) and abs(cmd.jerk) <= 2.5
     # Fallback (1): the previous plan's jerk at the elapsed time (its stage 1).
-    assert cmd.jerk == pytest.approx(float(np.clip(ctrl._last_plan.jerk[1], -2.5, 2.5)))
+    assert cmd.jerk == pytest.approx(float(np.clip(ctrl.last_plan.jerk[1], -2.5, 2.5)))
     assert ctrl.failures == 1 and ctrl.fallbacks == 1
     # Without any previous plan: the braking law, towards a_min when inside the headway.
     fresh = MpcQpController(_cfg("jis-d0801", options=direct_off))
-    monkeypatch.setattr(fresh, "_osqp_solve", fault)
+    monkeypatch.setattr(fresh.paths["osqp"], "run", fault)
     close = Observation(0.0, 20.0, 0.0, 10.0, 10.0, 0.0)
     fresh.reset(close)
     cmd = fresh.step(close)
@@ -323,7 +313,7 @@ def test_cached_kkt_matches_qp_backends():
         ctrl.reset(obs)
         for i in range(6):
             ctrl.step(Observation(0.1 * i, 15.0, 0.1, gap, 15.0, 0.0))
-        plans[name] = ctrl._last_plan
+        plans[name] = ctrl.last_plan
         if name == "parametric":
             # The first solve writes the bounds; two more banded solves of the same system
             # (the second builds its parametric map), then the map answers.
@@ -372,8 +362,8 @@ def test_banded_first_plan_matches_osqp(limits, obs):
     # The hard approach starts from the empty-set guess, which violates a_min and the jerk
     # limit; the primal-dual active-set updates must reach the optimum with bounds active.
     assert ctrl.banded_hits == 1 and plan.status == "solved (banded KKT)"
-    assert ctrl._bset is not None
-    assert bool(np.any(ctrl._bset[0] | ctrl._bset[1])) == hard
+    assert ctrl.active_bounds is not None
+    assert bool(np.any(ctrl.active_bounds[0] | ctrl.active_bounds[1])) == hard
 
 
 def test_banded_path_taken_in_approach_and_matches_osqp():
@@ -391,7 +381,7 @@ def test_banded_path_taken_in_approach_and_matches_osqp():
         for i in range(steps):
             obs = Observation(0.1 * i, v, a, xl - x, vl0, 0.0)
             cmd = ctrl.step(obs)
-            plan = ctrl._last_plan
+            plan = ctrl.last_plan
             assert cmd.solver_ok and plan is not None and plan.t0 == obs.t
             if plan.status != "solved (banded KKT)":
                 continue
@@ -432,8 +422,8 @@ def test_closed_form_path_matches_qp_in_closed_loop(scenario):
 
         def record(obs, step=step, ctrl=ctrl, seen=seen):
             cmd = step(obs)
-            if ctrl._last_plan is not None and ctrl._last_plan.status == "solved (closed form)":
-                seen.append((obs, ctrl._last_plan))
+            if ctrl.last_plan is not None and ctrl.last_plan.status == "solved (closed form)":
+                seen.append((obs, ctrl.last_plan))
             return cmd
 
         ctrl.step = record

@@ -18,7 +18,8 @@ from hypothesis import strategies as st
 
 from mpc_acc.controllers.base import ControllerConfig, Observation
 from mpc_acc.controllers.mpc_qp import parametric
-from mpc_acc.controllers.mpc_qp.controller import MpcQpController, leader_prediction
+from mpc_acc.controllers.common.prediction import leader_prediction
+from mpc_acc.controllers.mpc_qp.controller import MpcQpController
 from mpc_acc.limits import PROFILES
 
 PROBLEMS = Path(__file__).resolve().parents[1] / "problems"
@@ -54,7 +55,7 @@ def _steady_controller(v_l: float = 15.0, offset: float = 0.5):
     ctrl.reset(obs)
     for i in range(5):
         ctrl.step(replace(obs, t=0.1 * i))
-    assert ctrl.param_hits > 0 and ctrl._pmaps
+    assert ctrl.param_hits > 0 and ctrl.parametric_maps
     return cfg, ctrl
 
 
@@ -66,20 +67,15 @@ def _kkt_violation(cfg, obs, z, y):
     feasibility, stationarity ``P (z - z_ref) + q + A^T y = 0`` and dual signs (y > 0
     only on rows at their upper bound, y < 0 only at their lower bound).
     """
-    import scipy.sparse as sp
-
     ref = MpcQpController(replace(cfg, options={"parametric": 0}))
     want = ref.plan(obs, t_rem=0.0)
-    assert want.ok
-    T_h = cfg.horizon * cfg.dt
-    Px = ref._P_cache[(T_h, 0, round(max(obs.v_l, 0.0)))]
-    U = sp.csc_matrix((Px, ref._P.indices, ref._P.indptr), shape=ref._P.shape)
-    P = U + U.T - sp.diags(U.diagonal())
-    A = ref._A
-    lb, ub = ref._l, ref._u
+    assert want.ok and want.status == "solved (banded KKT)"  # the QP below is this step's
+    qp = ref.data
+    P, A, lb, ub = qp.P, qp.A, qp.lower, qp.upper
+    assert P.shape == (ref.layout.n, ref.layout.n) and abs(P - P.T).max() == 0.0
     Az = A @ z
     primal = max(float(np.max(lb - Az)), float(np.max(Az - ub)))
-    stat = float(np.max(np.abs(P @ (z - ref._zr) + ref._q + A.T @ y)))
+    stat = float(np.max(np.abs(P @ (z - qp.z_ref) + qp.q + A.T @ y)))
     at_up, at_lo = np.abs(Az - ub) <= 1e-7, np.abs(Az - lb) <= 1e-7
     sign = float(max(np.max(np.where(at_up, 0.0, np.maximum(y, 0.0))),
                      np.max(np.where(at_lo, 0.0, np.maximum(-y, 0.0)))))
@@ -96,7 +92,7 @@ def test_map_certifies_only_the_qp_optimum(v_l, offset):
     # leader, too close, the map's active set holds the v >= 0 bounds, so the sign
     # conditions of their multipliers are exercised as well.
     cfg, ctrl = _steady_controller(v_l, offset)
-    pm = ctrl._pmaps[-1]
+    pm = ctrl.parametric_maps[-1]
     assert pm.key[3] == parametric.PLAIN and pm.eq_residual < 1e-10
     assert bool(np.any(pm.active[0] | pm.active[1])) == (v_l == 0.0)
     clarabel = MpcQpController(_cfg(solver="clarabel"))
@@ -152,7 +148,7 @@ def test_map_certifies_only_the_qp_optimum(v_l, offset):
 
 def test_map_rejects_non_finite_data():
     _, ctrl = _steady_controller()
-    pm = ctrl._pmaps[-1]
+    pm = ctrl.parametric_maps[-1]
     for bad in (math.nan, math.inf):
         th, norm = parametric.theta(40.0, bad, 0.0, 15.0, 0.0)
         assert pm.evaluate(th, norm) is None
@@ -166,7 +162,7 @@ def test_step_falls_back_to_banded_path_when_map_rejects():
     hits = ctrl.param_hits
     obs = Observation(0.5, 22.0, 0.0, gap, 15.0, 0.0)
     cmd = ctrl.step(obs)
-    plan = ctrl._last_plan
+    plan = ctrl.last_plan
     assert ctrl.param_hits == hits and plan.status != "solved (parametric KKT)"
     assert cmd.solver_ok
     want = MpcQpController(_cfg(solver="clarabel")).plan(obs, t_rem=0.0)
@@ -209,15 +205,16 @@ def test_parametric_path_does_not_change_closed_loop(scenario):
         cfg = replace(sc.config, options={**sc.config.options, "parametric": on, "t_arrival_max": 0.0})
         ctrl = MpcQpController(cfg)
         if on:
-            try_map = ctrl._param_try
+            path = ctrl.paths["parametric"]
+            try_map = path.try_solve
 
-            def record(key, *args, try_map=try_map):
-                plan = try_map(key, *args)
-                if plan is not None:
-                    regimes.append(key[3])
-                return plan
+            def record(step, try_map=try_map):
+                sol = try_map(step)
+                if sol is not None:
+                    regimes.append(step.param_key[3])
+                return sol
 
-            ctrl._param_try = record
+            path.try_solve = record
         runs[on] = (simulate(replace(sc, config=cfg), ctrl), ctrl)
     (res1, c1), (res0, c0) = runs[1], runs[0]
     assert c0.param_hits == 0 and c1.param_hits > 0.2 * sc.steps
@@ -233,7 +230,7 @@ def test_equality_residual_bound_is_enforced():
     # The equality rows are not re-checked per step; their residual is bounded by
     # eq_residual |theta|_1, which must stay within the row tolerance.
     cfg, ctrl = _steady_controller()
-    pm = ctrl._pmaps[-1]
+    pm = ctrl.parametric_maps[-1]
     th, norm = parametric.theta(cfg.headway(15.0, 15.0) + 0.5, 15.0, 0.0, 15.0, 0.0)
     assert pm.evaluate(th, norm) is not None
     assert replace(pm, eq_residual=2.0 * parametric.ROW_TOL / norm).evaluate(th, norm) is None

@@ -57,16 +57,19 @@ path returns the QP's solution exactly, to rounding.
 Use from mpc-qp
 ---------------
 Everything here is a pure function of arrays (no dependency on the controller),
-vectorised over the stages. The fast path applies when ``_plan`` has a leader and
-``n_track == N - 1`` (``T_rem >= N dt``: only the last stage is tracked, with
-``terminal_gain``). Its inputs there: ``hs``, ``tk`` of ``_grid``; ``dxl =
+vectorised over the stages. The closed-form path
+(:mod:`~mpc_acc.controllers.mpc_qp.paths.closed_form`) applies when the step has a
+leader and ``n_track == N - 1`` (``T_rem >= N dt``: only the last stage is tracked,
+with ``terminal_gain``). Its inputs there, from
+:class:`~mpc_acc.controllers.mpc_qp.data.StepData`: ``hs``, ``tk``; ``dxl =
 np.diff(xl)`` (the dynamics rows' bounds); ``target = (z_ref gap at stage N, vl[N],
-al[N])``; ``weights`` the last stage's ``(ws, wv, wa)`` of ``_P_values``
+al[N])``; ``weights`` the last stage's ``(ws, wv, wa)`` of the P values
 (:func:`terminal_weights`); ``c = tau_d + v_q / d`` (``v_q`` the current leader speed
 rounded to ``slope_speed_step``; with ``slope_speed_step = 0`` the last stage's
-``tau_d + vl[N] / d``). For :func:`certify`: the acceleration rows' bounds (relaxed
-when ``a0`` is outside the limits), the jerk rows' bound, ``_tg_plan`` (time gap plus
-``time_gap_margin``) and ``v_set``.
+``tau_d + vl[N] / d``). The certificate (:func:`certify`, in
+:mod:`~mpc_acc.controllers.mpc_qp.certificate` with the other paths' checks) takes
+the acceleration rows' bounds (relaxed when ``a0`` is outside the limits), the jerk
+rows' bound, the planned time gap (time gap plus ``time_gap_margin``) and ``v_set``.
 """
 
 from __future__ import annotations
@@ -74,22 +77,20 @@ from __future__ import annotations
 import numpy as np
 import numpy.typing as npt
 
-__all__ = ["LIMITS", "certify", "first_violation", "terminal_regulator", "terminal_weights"]
+from mpc_acc.controllers.common.horizon import terminal_stiffness
+from mpc_acc.controllers.mpc_qp.certificate import CLOSED_FORM_TOL as CERT_TOL
+from mpc_acc.controllers.mpc_qp.certificate import LIMITS, certify, first_violation
+
+__all__ = ["CERT_TOL", "LIMITS", "certify", "first_violation", "terminal_regulator", "terminal_weights"]
 
 FloatArray = npt.NDArray[np.float64]
 ArrayLike = npt.ArrayLike
-
-LIMITS: tuple[str, ...] = ("a_min", "a_max", "jerk", "v_min", "time_gap", "v_set")
-"""Names :func:`first_violation` reports, in the order they are checked."""
-
-CERT_TOL: float = 1e-9
-"""Default margin of the certificate (see :func:`first_violation`)."""
 
 
 def terminal_weights(
     h_last: float, T: float, w_gap: float = 1.0, w_v: float = 1.0, w_a: float = 1.0, K: float = 1e4
 ) -> tuple[float, float, float]:
-    """Weights of the tracked last stage of an approach, as ``MpcQpController._P_values`` builds them.
+    """Weights of the tracked last stage of an approach, as mpc-qp's P values hold them.
 
     Parameters
     ----------
@@ -109,7 +110,8 @@ def terminal_weights(
         ``w_gap h_last + K 720 / T^5``, ``w_v h_last + K 192 / T^3``,
         ``w_a h_last + K 9 / T``.
     """
-    return (w_gap * h_last + K * 720.0 / T**5, w_v * h_last + K * 192.0 / T**3, w_a * h_last + K * 9.0 / T)
+    kg, kv, ka = terminal_stiffness(T, K)
+    return (w_gap * h_last + kg, w_v * h_last + kv, w_a * h_last + ka)
 
 
 def _solve3(A: tuple[float, ...], b: tuple[float, float, float]) -> tuple[float, float, float]:
@@ -167,7 +169,7 @@ def terminal_regulator(
         Headway slope ``tau_d + v_q / d`` of the tangent penalty ``e_g - c e_v``.
     tk : array_like, shape (N+1,), optional
         Stage-end times ``[0, cumsum(hs)]`` when the caller has them (mpc-qp's
-        ``_grid``); computed from ``hs`` otherwise.
+        grid); computed from ``hs`` otherwise.
 
     Returns
     -------
@@ -250,92 +252,3 @@ def terminal_regulator(
     g1 += np.multiply(u, h3_12, out=h3_12)
     acc(gap, out=gap)
     return gap, v, a, u
-
-
-def first_violation(
-    gap: ArrayLike,
-    v: ArrayLike,
-    a: ArrayLike,
-    u: ArrayLike,
-    a_lo: ArrayLike,
-    a_hi: ArrayLike,
-    jl: ArrayLike,
-    tg: float,
-    v_set: float,
-    tol: float = CERT_TOL,
-) -> str | None:
-    """The first inequality of the QP a plan does not satisfy with margin ``tol``, or None.
-
-    Checked at the stage ends ``k = 1..N`` (index 0, the initial state, is fixed),
-    exactly the rows of the QP: ``a_lo <= a_k <= a_hi``, ``|u_k| <= jl_k``,
-    ``v_k >= 0``, ``gap_k - tg v_k >= 0`` and ``v_k <= v_set``. The acceleration
-    is piecewise linear in time, so its stage-end values are its exact extremes,
-    and the jerk is constant per stage. (The QP constrains speed and gap only at
-    the stage ends too; their values inside a stage are not checked.)
-
-    Parameters
-    ----------
-    gap, v, a : array_like, shape (N+1,)
-        Planned stage-end gap, speed and acceleration.
-    u : array_like, shape (N,)
-        Planned jerk per stage.
-    a_lo, a_hi : array_like, shape (N,) or scalar
-        Acceleration bounds at stage ends 1..N (mpc-qp relaxes them to what the
-        jerk limit can reach when ``a0`` is outside ``[a_min, a_max]``).
-    jl : array_like, shape (N,) or scalar
-        Jerk limit per stage.
-    tg : float
-        Planned time gap of the soft time-gap row (mpc-qp: the profile's time gap
-        plus ``time_gap_margin``, 0 for a profile without one) [s].
-    v_set : float
-        Set speed of the soft set-speed row [m/s].
-    tol : float
-        Margin in the safe direction: every inequality must hold by at least
-        ``tol`` (e.g. ``a_k >= a_lo + tol``). Computed plans are exact to ~1e-13
-        relative (~1e-11 m on a 100 m gap), so a plan accepted with
-        ``tol = 1e-9`` satisfies the exact inequalities as well; a limit that is
-        exactly reached is reported (the QP then decides). NaN is never accepted.
-
-    Returns
-    -------
-    str or None
-        One of :data:`LIMITS` (the first in that order that fails), or None when
-        every inequality holds with margin ``tol``.
-    """
-    a1 = np.asarray(a, dtype=float)[1:]
-    v1 = np.asarray(v, dtype=float)[1:]
-    N = a1.shape[0]
-    # Margins of every row, one per limit, then one reduction; written as "min >= tol"
-    # so that NaN (which propagates through np.minimum) fails.
-    mg = np.empty((6, N))
-    np.subtract(a1, a_lo, out=mg[0])
-    np.subtract(a_hi, a1, out=mg[1])
-    np.subtract(jl, np.abs(u), out=mg[2])
-    mg[3] = v1
-    np.subtract(np.asarray(gap, dtype=float)[1:], tg * v1, out=mg[4])
-    np.subtract(v_set, v1, out=mg[5])
-    for name, low in zip(LIMITS, np.minimum.reduce(mg, axis=1).tolist(), strict=True):
-        if not low >= tol:
-            return name
-    return None
-
-
-def certify(
-    gap: ArrayLike,
-    v: ArrayLike,
-    a: ArrayLike,
-    u: ArrayLike,
-    a_lo: ArrayLike,
-    a_hi: ArrayLike,
-    jl: ArrayLike,
-    tg: float,
-    v_set: float,
-    tol: float = CERT_TOL,
-) -> bool:
-    """Whether a plan satisfies every inequality of the QP with margin ``tol``.
-
-    ``first_violation(...) is None``; see :func:`first_violation` for the
-    parameters. When True, the plan of :func:`terminal_regulator` is the QP's
-    unique optimum (slacks zero, inequality multipliers zero).
-    """
-    return first_violation(gap, v, a, u, a_lo, a_hi, jl, tg, v_set, tol) is None

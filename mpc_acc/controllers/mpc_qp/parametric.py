@@ -32,10 +32,18 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import numpy.typing as npt
+from scipy.linalg.lapack import dgbtrs
+
+from mpc_acc.controllers.common.prediction import STOP_TOL
+from mpc_acc.controllers.mpc_qp.certificate import DUAL_TOL, ROW_TOL
+
+if TYPE_CHECKING:
+    from mpc_acc.controllers.mpc_qp.data import StepData
+    from mpc_acc.controllers.mpc_qp.paths.banded import BandedLayout
 
 try:  # scipy's compiled CSC kernel for a block of vectors (private, stable for years)
     from scipy.sparse._sparsetools import csc_matvecs as _csc_matvecs
@@ -45,14 +53,13 @@ except ImportError:  # pragma: no cover
 FloatArray = npt.NDArray[np.float64]
 BoolArray = npt.NDArray[np.bool_]
 
-__all__ = ["THETA", "ParametricMap", "prediction_basis", "regime", "theta"]
+__all__ = ["DUAL_TOL", "ROW_TOL", "THETA", "ParametricMap", "build", "prediction_basis", "regime", "theta"]
 
 #: Names of the parameter vector's entries (``v_l`` is the leader speed floored at 0).
 THETA = ("1", "gap0", "v0", "a0", "v_l", "a_l", "v_l^2", "v_l*a_l", "a_l^2")
 
-#: Row tolerance and multiplier-sign tolerance of the checks (the banded path's).
-ROW_TOL = 1e-7
-DUAL_TOL = 1e-9
+# The checks' row and multiplier-sign tolerances are the banded path's
+# (mpc_acc.controllers.mpc_qp.certificate): ROW_TOL, DUAL_TOL.
 
 PLAIN, CAPPED = 0, 1
 
@@ -60,7 +67,7 @@ PLAIN, CAPPED = 0, 1
 def regime(v: float, a_l: float, t_end: float, t_accel: float) -> int | None:
     """Which linear form the leader prediction over ``[0, t_end]`` takes, or None.
 
-    Mirrors the branches of :func:`~mpc_acc.controllers.mpc_qp.controller.leader_prediction`:
+    Mirrors the branches of :func:`~mpc_acc.controllers.common.prediction.leader_prediction`:
     constant acceleration throughout (``PLAIN``: also a constant-speed leader and a
     braking one that does not stop within ``t_end``), an acceleration phase capped at
     the fixed ``t_accel`` (``CAPPED``), or a stop inside the horizon (None: the stop
@@ -83,7 +90,7 @@ def regime(v: float, a_l: float, t_end: float, t_accel: float) -> int | None:
     """
     if a_l > 0.0:
         return PLAIN if t_end < t_accel else CAPPED
-    if a_l < 0.0 and not t_end < v / -a_l - 1e-9:
+    if a_l < 0.0 and not t_end < v / -a_l - STOP_TOL:
         return None
     return PLAIN
 
@@ -209,10 +216,9 @@ def _matmul(A: Any, X: FloatArray) -> FloatArray:
 
 
 def build(
-    *, key: tuple[float, int, float, int, float], Px: FloatArray, active: tuple[BoolArray, BoolArray],
-    A: Any, lay: Any, lu: FloatArray, piv: Any, solve: Any, lb: FloatArray, ub: FloatArray, q: FloatArray,
+    key: tuple[float, int, float, int, float], Px: FloatArray, active: tuple[BoolArray, BoolArray],
+    lay: BandedLayout, lu: FloatArray, piv: Any, step: StepData,
     basis: tuple[tuple[FloatArray, FloatArray, FloatArray], tuple[FloatArray, FloatArray, FloatArray]],
-    N: int, r_dyn: int, iu: int, isg: int, r_slack: int, headway: tuple[float, float, float],
 ) -> ParametricMap | None:
     """Build the map from the banded factors of an active set (None if not finite).
 
@@ -220,27 +226,23 @@ def build(
     ----------
     key, Px, active
         As in :class:`ParametricMap`.
-    A : scipy.sparse matrix
-        The constraint matrix with this grid's values.
-    lay : object
-        The banded layout the factors belong to (``M, kl, ku, eq_rows, eq_pos,
-        bound_rows, bound_pos, variables, var_pos, rows, row_pos``).
+    lay : BandedLayout
+        The banded layout the factors belong to
+        (:class:`~mpc_acc.controllers.mpc_qp.paths.banded.BandedLayout`).
     lu, piv
         gbtrf factors of that layout's KKT matrix for ``active``.
-    solve : callable
-        LAPACK ``dgbtrs``.
-    lb, ub : ndarray
-        The row bounds now; only the constant rows are read (the initial-state and
-        gap-dynamics rows are rebuilt here as functions of theta).
-    q : ndarray
-        Linear cost (it lives on the slacks).
+    step : StepData
+        The step whose banded solve this is: its constraint matrix (this grid's
+        values), row bounds (only the constant rows are read: the initial-state and
+        gap-dynamics rows are rebuilt here as functions of theta), linear cost (it
+        lives on the slacks), layout and headway.
     basis
         :func:`prediction_basis` of the regime on this grid.
-    N, r_dyn, iu, isg, r_slack : int
-        Stages and index offsets of the QP (see ``MpcQpController._build``).
-    headway : tuple of float
-        ``(P, tau_d, S_quad)``: the target headway ``P + tau_d v_l + S_quad v_l^2``.
     """
+    A, lb, ub, q, L = step.A, step.lower, step.upper, step.q, step.layout
+    N, r_dyn, iu, isg, r_slack = L.N, L.r_dyn, L.iu, L.isg, L.r_slack
+    hw = step.headway
+    headway = (hw.P, hw.tau_d, hw.quad)
     m, n = A.shape
     nx = 3 * (N + 1)
     (xv, vv, av), (xa, va, aa) = basis
@@ -280,7 +282,7 @@ def build(
         Rb = -AZ[rows_b]
         Rb[:, 0] += val
         R[lay.bound_pos[act]] = Rb
-    sol, info = solve(lu, lay.kl, lay.ku, R, piv)
+    sol, info = dgbtrs(lu, lay.kl, lay.ku, R, piv)
     if info != 0:
         return None
 

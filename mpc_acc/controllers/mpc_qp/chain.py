@@ -1,0 +1,45 @@
+"""The solve chain: mpc-qp's paths in order, the step's QP built just as far as each needs.
+
+For the OSQP backend the chain is parametric, closed form, banded, cached KKT,
+OSQP (each one only when its option is on); for a qpsolvers backend it is that
+backend alone. The first path that answers wins; a banded answer also teaches the
+parametric path its map.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+from mpc_acc.controllers.mpc_qp.data import StepData
+from mpc_acc.controllers.mpc_qp.paths import ParametricPath
+from mpc_acc.controllers.mpc_qp.solution import Solution, SolvePath, SolveStatus
+
+__all__ = ["SolveChain"]
+
+
+class SolveChain:
+    """Paths tried in order on one :class:`StepData`.
+
+    Parameters
+    ----------
+    paths : sequence of SolvePath
+        In order; the last one always answers (OSQP or a qpsolvers backend).
+    parametric : ParametricPath or None
+        The parametric path, if in the chain (it learns from banded answers).
+    """
+
+    def __init__(self, paths: Sequence[SolvePath], parametric: ParametricPath | None = None) -> None:
+        self.paths = tuple(paths)
+        self.parametric = parametric
+
+    def solve(self, step: StepData) -> Solution:
+        """The first answer of the paths for the step (built up to each path's stage)."""
+        for path in self.paths:
+            if step.stage < path.stage:
+                step.advance(path.stage)
+            sol = path.try_solve(step)
+            if sol is not None:
+                if sol.status is SolveStatus.BANDED and self.parametric is not None:
+                    self.parametric.learn(step)
+                return sol
+        raise AssertionError("the last solve path always answers")  # pragma: no cover

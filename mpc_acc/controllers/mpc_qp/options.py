@@ -1,0 +1,158 @@
+"""mpc-qp's options: four typed groups combined in one flat :class:`MpcQpOptions`.
+
+=================== =========================================================
+group               what
+=================== =========================================================
+:class:`Weights`    the cost: jerk, stage and terminal tracking, cruise, slacks
+:class:`Planning`   the arrival, the horizon grid, the leader model
+:class:`SolvePaths` which exact direct paths run before OSQP
+:class:`OsqpSettings` the OSQP instances (tolerances, polishing, ADMM settings)
+=================== =========================================================
+
+Every option is a key of ``config.options`` (``{"w_u": 2.0, "banded": False}``)
+and of ``--set controller.options.NAME=value``; ``controller.options.w_u`` reads
+it back. ``MpcQpOptions().weights`` etc. give the groups.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass
+from typing import Any, ClassVar, TypeVar
+
+from mpc_acc.controllers.common.prediction import ACCEL_TIME
+from mpc_acc.controllers.options import Options, option
+
+__all__ = ["MpcQpOptions", "OsqpSettings", "Planning", "SolvePaths", "Weights"]
+
+G = TypeVar("G", bound=Options)
+
+
+@dataclass(frozen=True)
+class Weights(Options):
+    """The QP's cost (every stage weight is multiplied by the stage length)."""
+
+    w_u: float = option(1.0, lo=0.0, lo_open=True, doc="weight of the squared jerk, the minimum-jerk cost [s^5/m^2]")
+    w_gap: float = option(1.0, lo=0.0, doc="stage weight of the headway deviation from the tangent of S [1/(m^2 s)]")
+    w_v: float = option(1.0, lo=0.0, doc="stage weight of the speed deviation from the leader's [s/m^2]")
+    w_a: float = option(1.0, lo=0.0, doc="stage weight of the acceleration deviation from the leader's [s^3/m^2]")
+    terminal_gain: float = option(
+        1e4, lo=0.0, doc="terminal weights = this times the minimum-jerk stiffness 720/T^5, 192/T^3, 9/T of the "
+        "horizon T, while the arrival is the horizon end [-]")
+    terminal_gain_reg: float = option(
+        10.0, lo=0.0, doc="the same once the arrival lies inside the horizon (the stage weights regulate; the full "
+        "gain would demand the target whatever the limits allow, and OSQP needs 1e4+ iterations) [-]")
+    w_cruise_v: float = option(1.0, lo=0.0, doc="stage weight of the speed deviation from v_set in free cruise [s/m^2]")
+    w_cruise_a: float = option(1.0, lo=0.0, doc="stage weight of the acceleration in free cruise [s^3/m^2]")
+    slack_lin: float = option(1.0, lo=0.0, doc="linear penalty of the time-gap and set-speed slacks [1/m, s/m]")
+    slack_quad: float = option(1.0, lo=0.0, doc="quadratic penalty of the time-gap and set-speed slacks [1/m^2]")
+
+
+@dataclass(frozen=True)
+class Planning(Options):
+    """The arrival, the grid of the horizon and the leader model."""
+
+    t_arrival_max: float = option(60.0, lo=0.0, doc="cap on the reaching time p L / dv; 0: never approach [s]")
+    reengage_dv: float = option(
+        0.5, lo=0.0, doc="closing speed an approach needs, first or after an arrival; smaller residuals are left "
+        "to the regulation (a 1 m gap error on cut_in otherwise starts a 60 s approach) [m/s]")
+    hold_steps: int = option(5, lo=0, doc="steps a missing leader (NaN) is predicted forward before it is lost [-]")
+    time_gap_margin: float = option(
+        0.05, lo=0.0, doc="added to the profile's time gap in the plan, so that the soft row's sloppiness and the "
+        "replanning never breach the profile (without: 0.9986 s on sine_leader); none without a time gap [s]")
+    slope_speed_step: float = option(
+        1.0, lo=0.0, doc="the headway tangent's slope uses the leader speed rounded to this, so P rarely changes; "
+        "0: each stage's predicted leader speed [m/s]")
+    leader_accel_time: float = option(ACCEL_TIME, lo=0.0, doc="longest predicted acceleration phase of the leader [s]")
+    regulate_inside: bool = option(
+        True, doc="once the arrival is within N dt, regulate on every stage (P fixed; leaves the quintic by "
+        "~0.02 m/s in the last N dt) instead of tracking from the arrival on (0.001 m/s)")
+    uniform_stages: bool = option(
+        False, doc="N equal stages instead of one control step dt followed by N - 1 equal ones")
+
+
+@dataclass(frozen=True)
+class SolvePaths(Options):
+    """The exact direct paths tried before OSQP (each accepts only the QP's optimum)."""
+
+    fast_path: bool = option(
+        True, doc="closed-form terminal regulator during an approach when no inequality binds (OSQP backend "
+        "only, so that the qpsolvers backends always solve the QP)")
+    parametric: bool = option(
+        True, doc="steady following: a recurring banded solve kept as a matrix times nine numbers (needs banded "
+        "and a jerk limit that does not depend on speed)")
+    banded: bool = option(
+        True, doc="exact solve of the stage-ordered banded KKT system of the last active set of the acceleration, "
+        "speed and jerk bounds (LAPACK gbtrf, linear in N)")
+    banded_iter: int = option(6, lo=0, doc="primal-dual active-set updates after a rejected banded candidate [-]")
+    kkt_cache: bool = option(
+        True, doc="exact solve with the cached sparse KKT factorisation of OSQP's last active set while P and A "
+        "stay the same (active sets with soft rows, which the banded path cannot represent)")
+
+
+@dataclass(frozen=True)
+class OsqpSettings(Options):
+    """The two OSQP instances (fast: warm steps; robust: cold starts and retries)."""
+
+    eps: float = option(
+        1e-2, lo=0.0, hi=1.0, lo_open=True, doc="ADMM tolerance of the fast instance before polishing (the robust "
+        "one uses min(eps, 1e-3)); polishing makes the result exact for the detected active set [-]")
+    eps_retry: float = option(
+        1e-6, lo=0.0, hi=1.0, lo_open=True, doc="tolerance of the re-solve when polishing fails (the eps-accurate "
+        "point is kept should that not converge and not reduce the residuals) [-]")
+    polish: bool = option(True, doc="polish the fast instance's solutions (the robust one always polishes)")
+    polish_refine_iter: int = option(
+        3, lo=0, doc="polishing refinement passes (one left 2e-2 m/s^3 in the first jerk of regulation QPs at "
+        "N = 10) [-]")
+    osqp_scaling: int = option(
+        1, lo=0, doc="Ruiz passes of the fast instance (the robust one has 10: cold plans converge in 400-1300 "
+        "iterations instead of 1000-8000, but each matrix update costs ~90 us more) [-]")
+    max_iter: int = option(20000, lo=1, doc="ADMM iteration limit of each solve [-]")
+    rho: float = option(0.1, lo=0.0, lo_open=True, doc="ADMM step size rho [-]")
+    sigma: float = option(1e-6, lo=0.0, lo_open=True, doc="ADMM regularisation sigma [-]")
+    alpha: float = option(1.6, lo=0.0, hi=2.0, lo_open=True, hi_open=True, doc="ADMM relaxation alpha [-]")
+    adaptive_rho: bool = option(True, doc="let OSQP adapt rho")
+    adaptive_rho_interval: int = option(0, lo=0, doc="iterations between rho updates; 0: OSQP's automatic [-]")
+    check_termination: int = option(
+        5, lo=0, doc="iterations between termination checks (OSQP's default is 25; warm steps converge in ~15) [-]")
+
+
+@dataclass(frozen=True)
+class MpcQpOptions(OsqpSettings, SolvePaths, Planning, Weights):
+    """Every option of mpc-qp, flat.
+
+    The fields of :class:`Weights`, :class:`Planning`, :class:`SolvePaths` and
+    :class:`OsqpSettings`, in that order.
+    """
+
+    extra_keys: ClassVar[tuple[str, ...]] = ("shield", "gm", "helly", "idm")
+    """Keys handled elsewhere: the safety shield (``make_controller``) and the driver-model
+    parameters every scenario file puts into ``config.options``."""
+
+    def group(self, cls: type[G]) -> G:
+        """The values of one group (``options.group(Weights)``)."""
+        return cls(**{f.name: getattr(self, f.name) for f in dataclasses.fields(cls)})  # type: ignore[arg-type]
+
+    @property
+    def weights(self) -> Weights:
+        """The cost options."""
+        return self.group(Weights)
+
+    @property
+    def planning(self) -> Planning:
+        """The planning options."""
+        return self.group(Planning)
+
+    @property
+    def solve_paths(self) -> SolvePaths:
+        """The solve-path switches."""
+        return self.group(SolvePaths)
+
+    @property
+    def osqp(self) -> OsqpSettings:
+        """The OSQP settings."""
+        return self.group(OsqpSettings)
+
+    def legacy_dict(self) -> dict[str, Any]:
+        """Every option as a float, as the old untyped ``_DEFAULTS`` held them (for the do-mpc reference)."""
+        return {k: float(v) for k, v in self.to_dict().items()}

@@ -1,0 +1,25 @@
+"""mpc-qp's solve paths, one module each, tried in this order (fastest first).
+
+=================== ============== =====================================================
+path                stage needed   answers
+=================== ============== =====================================================
+parametric          grid           steady following: a recurring banded solve, one mat-vec
+closed form         bounds         an approach with no active inequality
+banded              matrices       the guessed active set of the bound rows, exactly
+cached KKT          matrices       OSQP's last active set (with soft rows), exactly
+OSQP                matrices       everything else (the last resort of the OSQP backend)
+qpsolvers           matrices       every step, cold (any other backend)
+=================== ============== =====================================================
+
+Each has ``stage``, ``hits`` and ``try_solve(step) -> Solution | None``
+(:class:`~mpc_acc.controllers.mpc_qp.solution.SolvePath`).
+"""
+
+from mpc_acc.controllers.mpc_qp.paths.banded import BandedPath
+from mpc_acc.controllers.mpc_qp.paths.cached_kkt import CachedKktPath
+from mpc_acc.controllers.mpc_qp.paths.closed_form import ClosedFormPath
+from mpc_acc.controllers.mpc_qp.paths.osqp import OsqpPath
+from mpc_acc.controllers.mpc_qp.paths.parametric import ParametricPath
+from mpc_acc.controllers.mpc_qp.paths.qpsolvers import QpSolversPath
+
+__all__ = ["BandedPath", "CachedKktPath", "ClosedFormPath", "OsqpPath", "ParametricPath", "QpSolversPath"]

@@ -1,0 +1,131 @@
+"""The parametric path: a recurring banded solve answered as one mat-vec (``options.parametric``).
+
+When the same banded system (grid, P, bounds, active set) has answered two steps
+in a row and the leader prediction is linear in the observation (no stop inside
+the horizon), its solution, constraint rows, dual and optimality checks are kept
+as a matrix times nine numbers (:mod:`mpc_acc.controllers.mpc_qp.parametric`); a
+step is then one mat-vec and one maximum, accepted only if every check holds. The
+path runs first, on the grid alone (the prediction and the bounds are not even
+built), and only where those would be left as they are: a leader, no closed-form
+step, the bounds of steady following already written.
+"""
+
+from __future__ import annotations
+
+import time
+from typing import ClassVar
+
+import numpy as np
+import numpy.typing as npt
+
+from mpc_acc.controllers.common.prediction import leader_prediction
+from mpc_acc.controllers.mpc_qp import parametric
+from mpc_acc.controllers.mpc_qp.data import StepData
+from mpc_acc.controllers.mpc_qp.parametric import ParametricMap
+from mpc_acc.controllers.mpc_qp.paths.banded import BandedPath
+from mpc_acc.controllers.mpc_qp.solution import Solution, SolveStatus, Stage
+from mpc_acc.controllers.mpc_qp.warm import SolutionMemory
+
+__all__ = ["ParametricPath"]
+
+FloatArray = npt.NDArray[np.float64]
+
+_MAPS_KEPT = 4  # maps kept (one per active set seen), the most recent last
+
+
+class ParametricPath:
+    """Parametric maps of recurring banded solves.
+
+    Parameters
+    ----------
+    step : StepData
+        The controller's per-step QP.
+    memory : SolutionMemory
+        The last solution (this path records its answers lazily).
+    banded : BandedPath
+        The banded path, whose factors the maps are built from.
+    t_accel : float
+        Longest predicted acceleration phase of the leader [s].
+
+    Attributes
+    ----------
+    hits : int
+        Steps answered.
+    maps : list of ParametricMap
+        The maps kept, the most recent last.
+    """
+
+    stage: ClassVar[Stage] = Stage.GRID
+    status: ClassVar[SolveStatus] = SolveStatus.PARAMETRIC
+
+    def __init__(self, step: StepData, memory: SolutionMemory, banded: BandedPath, t_accel: float) -> None:
+        self._step = step
+        self._memory = memory
+        self._banded = banded
+        self._t_accel = t_accel
+        self._a_min, self._a_max = step.a_min, step.a_max
+        self._seen: tuple[tuple[float, int, float, int, float], FloatArray, bytes] | None = None
+        self.maps: list[ParametricMap] = []
+        self.hits = 0
+
+    def try_solve(self, step: StepData) -> Solution | None:
+        """The plan of a map of this step's key that certifies it, else None (sets ``step.param_key``)."""
+        # Preconditions: the bounds the other paths would write are the ones already there,
+        # and the prediction is linear in the data.
+        if not (step.leader and not step.fast_ok and step.vq == step.vq and step.bounds_key == (True, step.v_set)
+                and step.acc_plain and self._a_min <= step.a0 <= self._a_max):
+            return None
+        v_l = max(step.v_l, 0.0)
+        reg = parametric.regime(v_l, step.a_l, float(step.tk[-1]), self._t_accel)
+        if reg is None:
+            return None
+        key = step.param_key = (step.T_h, step.n_track, step.vq, reg, step.v_set)
+        Px = step.P_cache.get(key[:3])
+        t1 = time.perf_counter()
+        th: FloatArray | None = None
+        for pm in reversed(self.maps):
+            if pm.key != key or pm.Px is not Px:
+                continue
+            if th is None:
+                th, th_norm = parametric.theta(step.gap0, step.v0, step.a0, v_l, step.a_l)
+            out = pm.evaluate(th, th_norm)
+            if out is not None:
+                break
+        else:
+            return None
+        zs, vl, al = pm.plan(out)
+        self.hits += 1
+        # The whole primal and the dual are only built if a later step needs a warm start.
+        mem = self._memory
+        mem.record_lazy(pm, out, th, step.t0, step.uniform)
+        mem.active, mem.stable = pm.active, (key[0], pm.Px)
+        return Solution(SolveStatus.PARAMETRIC, True, zs, vl, al, 0, time.perf_counter() - t1)
+
+    def learn(self, step: StepData) -> None:
+        """After a banded solve of this step: build its map when the same system answered the last step too."""
+        key = step.param_key
+        active = self._memory.active
+        if key is None or active is None:
+            return
+        Px = step.Px
+        lower, upper = active
+        seen = (key, Px, lower.tobytes() + upper.tobytes())
+        prev, self._seen = self._seen, seen
+        if prev is None or prev[0] != seen[0] or prev[1] is not Px or prev[2] != seen[2]:
+            return
+        if any(pm.key == key and pm.Px is Px and pm.active[0].tobytes() + pm.active[1].tobytes() == seen[2]
+               for pm in self.maps):
+            return  # built already (its certificate failed on this step's data)
+        act = lower | upper
+        bounds = bool(act.any())
+        lay = self._banded.layouts[1] if bounds else self._banded.layouts[0]
+        fac = self._banded.factor(lay, key[0], step.A.data, Px, act if bounds else None)
+        if fac is None:
+            return
+        basis = parametric.prediction_basis(leader_prediction, step.tk, self._t_accel, key[3])
+        pm = parametric.build(key, Px, (lower, upper), lay, fac[0], fac[1], step, basis)
+        if pm is None:
+            return
+        if len(self.maps) >= _MAPS_KEPT:
+            self.maps.pop(0)
+        self.maps.append(pm)

@@ -1,0 +1,117 @@
+"""The last solution of mpc-qp's QP: warm start, active-set guess and factorisation key.
+
+Every path that answers a step records here what the next step may use:
+
+* the primal and dual (OSQP's warm start; the banded path's active-set guess
+  when it did not find the last solution itself). The parametric path records
+  them lazily: its map builds them only if a later step asks;
+* :attr:`SolutionMemory.active`: the active acceleration, speed and jerk bounds
+  when the banded, parametric or closed-form path found the solution (None
+  otherwise: the guess then comes from the dual);
+* :attr:`SolutionMemory.stable`: ``(A key, P values)`` of the last solve, so that
+  the cached-KKT path factorises an active set only once P and A have stayed the
+  same for two solves (never on every step of an approach).
+"""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING
+
+import numpy as np
+import numpy.typing as npt
+
+from mpc_acc.controllers.mpc_qp.layout import QpLayout
+
+if TYPE_CHECKING:
+    from mpc_acc.controllers.mpc_qp.data import StepData
+    from mpc_acc.controllers.mpc_qp.parametric import ParametricMap
+
+__all__ = ["ActiveSet", "SolutionMemory"]
+
+FloatArray = npt.NDArray[np.float64]
+BoolArray = npt.NDArray[np.bool_]
+ActiveSet = tuple[BoolArray, BoolArray]
+"""Active lower and upper bounds of the bound rows (``QpLayout.bound_rows`` order)."""
+
+
+class SolutionMemory:
+    """What the last solved step leaves for the next one.
+
+    Parameters
+    ----------
+    layout : QpLayout
+        The QP's structure (sizes and the one-stage shift).
+
+    Attributes
+    ----------
+    t0 : float
+        Observation time of the recorded primal [s].
+    uniform : bool
+        Whether its grid had every stage one ``dt`` (the shift then applies).
+    active : tuple of ndarray or None
+        Active bounds of the last solution, when a direct path found it.
+    stable : tuple or None
+        ``(A key, P values)`` of the last solve.
+    """
+
+    __slots__ = ("_lazy", "_y", "_z", "active", "empty", "layout", "stable", "t0", "uniform")
+
+    def __init__(self, layout: QpLayout) -> None:
+        self.layout = layout
+        self._z: FloatArray | None = None
+        self._y: FloatArray | None = None
+        self._lazy: tuple[ParametricMap, FloatArray, FloatArray] | None = None
+        self.t0 = np.nan
+        self.uniform = False
+        self.active: ActiveSet | None = None
+        self.stable: tuple[float, FloatArray] | None = None
+        nb = layout.bound_rows.size
+        self.empty: ActiveSet = (np.zeros(nb, dtype=bool), np.zeros(nb, dtype=bool))
+        """No bound active (the closed form's set)."""
+
+    def _materialise(self) -> None:
+        if self._lazy is not None:
+            pm, out, th = self._lazy
+            self._lazy = None
+            self._z, self._y = pm.primal(out), pm.dual(th)
+
+    @property
+    def primal(self) -> FloatArray | None:
+        """The last primal (absolute coordinates), or None before the first solve."""
+        self._materialise()
+        return self._z
+
+    @property
+    def dual(self) -> FloatArray | None:
+        """The last dual, or None."""
+        self._materialise()
+        return self._y
+
+    def record(self, z: FloatArray, y: FloatArray | None, t0: float, uniform: bool) -> None:
+        """Keep a step's primal and dual (``y = None`` keeps the previous dual: no dual known)."""
+        if y is None:
+            self._materialise()
+        self._lazy = None
+        self._z = z
+        if y is not None:
+            self._y = y
+        self.t0, self.uniform = t0, uniform
+
+    def record_lazy(self, pm: ParametricMap, out: FloatArray, th: FloatArray, t0: float, uniform: bool) -> None:
+        """Keep a parametric step: its map builds primal and dual on first use."""
+        self._lazy = (pm, out, th)
+        self.t0, self.uniform = t0, uniform
+
+    def warm_start(self, step: StepData) -> tuple[FloatArray, FloatArray]:
+        """The last solution in the step's deviation coordinates (zeros before the first).
+
+        Advanced by one stage when both grids are uniform and exactly one step has
+        elapsed (built only when OSQP is called).
+        """
+        zp, yp = self.primal, self.dual
+        if zp is None or yp is None:
+            return np.zeros(self.layout.n), np.zeros(self.layout.m)
+        dt = step.dt
+        if self.uniform and step.h == dt and abs(step.t0 - self.t0 - dt) < 1e-6 * dt:
+            return zp[self.layout.perm_x] - step.z_ref, yp[self.layout.perm_y]
+        return zp - step.z_ref, yp
