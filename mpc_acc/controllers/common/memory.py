@@ -16,10 +16,9 @@ Every step the observation is classified (:class:`LeaderStatus`):
     :attr:`LeaderMemory.lost_speed` keeps the follower's speed when the leader
     was lost (mpc-qp caps its set speed there).
 
-Usage, once per step and in this order::
+Usage, once per step::
 
-    mem.advance(obs)                      # odometry since the previous observation
-    status, gap, v_l, a_l = mem.classify(obs)
+    status, gap, v_l, a_l = mem.observe(obs)   # odometry since the previous observation, then classify
 """
 
 from __future__ import annotations
@@ -85,8 +84,21 @@ class LeaderMemory:
         self._ref: tuple[float, float, float, float, float] | None = None  # t, gap, v_l, a_l, odometer
         self._last = obs
 
-    def advance(self, obs: Observation, jerk: float = 0.0) -> None:
-        """Add the distance travelled since the previous observation (its speed, acceleration, ``jerk``)."""
+    def observe(self, obs: Observation, jerk: float = 0.0) -> tuple[LeaderStatus, float, float, float]:
+        """Advance the odometry to ``obs`` and classify it: ``(status, gap, v_l, a_l)`` to plan on.
+
+        Parameters
+        ----------
+        obs : Observation
+            This step's observation.
+        jerk : float, optional
+            Jerk commanded over the last step [m/s^3], for the odometry (mpc-qp: none).
+
+        Returns
+        -------
+        tuple
+            ``(LEADER or HELD, gap, v_l, a_l)``, or ``(FREE or LOST, inf, 0, 0)`` without a leader.
+        """
         last = self._last
         if last is not None and math.isfinite(last.v) and math.isfinite(last.a):
             el = obs.t - last.t
@@ -96,9 +108,6 @@ class LeaderMemory:
                     step += jerk * el**3 / 6.0
                 self.odometer += step
         self._last = obs
-
-    def classify(self, obs: Observation) -> tuple[LeaderStatus, float, float, float]:
-        """``(status, gap, v_l, a_l)`` to plan on; ``(FREE or LOST, inf, 0, 0)`` without a leader."""
         if obs.has_leader:
             self.missing = 0
             self.lost_speed = None

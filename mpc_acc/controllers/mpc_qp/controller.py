@@ -107,11 +107,26 @@ from mpc_acc.controllers.mpc_qp.paths import (
     QpSolversPath,
 )
 from mpc_acc.controllers.mpc_qp.plan import Plan
-from mpc_acc.controllers.mpc_qp.solution import Solution, SolvePath
+from mpc_acc.controllers.mpc_qp.solution import SolvePath
 from mpc_acc.controllers.mpc_qp.warm import ActiveSet, SolutionMemory
 from mpc_acc.errors import ParameterError
 
 __all__ = ["MpcQpController", "Plan", "leader_prediction"]
+
+_LEADER, _HELD, _LOST = LeaderStatus.LEADER, LeaderStatus.HELD, LeaderStatus.LOST
+
+
+def _command(jerk: float, mode: str, ok: bool, info: dict[str, Any]) -> Command:
+    """``Command(jerk=jerk, mode=mode, solver_ok=ok, fallback=not ok, info=info)``, built directly.
+
+    The frozen dataclass's generated ``__init__`` sets each field through
+    ``object.__setattr__`` and then checks that exactly one of jerk and accel is set
+    (here always jerk): ~1 us of a ~25 us step, measured on the 2-core test machine.
+    The result is the same frozen ``Command``.
+    """
+    cmd = object.__new__(Command)
+    cmd.__dict__.update(jerk=jerk, accel=None, mode=mode, solver_ok=ok, fallback=not ok, info=info)
+    return cmd
 
 _DEFAULTS: dict[str, float] = MpcQpOptions().legacy_dict()
 """The defaults as floats, for ``tools/bench/dompc_ref.py`` (which mirrors some of them); new code
@@ -317,9 +332,6 @@ class MpcQpController(Controller):
         step = self._data
         step.begin(t0, v0, a0, gap0, v_l, a_l, leader, t_rem, v_set, prev)
         sol = self._chain.solve(step)
-        return self._to_plan(step, sol)
-
-    def _to_plan(self, step: StepData, sol: Solution) -> Plan:
         N = self._N
         z = sol.z
         if z is not None:
@@ -328,53 +340,45 @@ class MpcQpController(Controller):
         else:
             nanv = np.full(N + 1, np.nan)
             gap, v, a, jerk = nanv, nanv, nanv, np.full(N, np.nan)
-        if sol.v_l is not None and sol.a_l is not None:
-            vl, al = sol.v_l, sol.a_l
-        else:
-            vl, al = step.vl, step.al
-        return Plan(
+        vl, al = (sol.v_l, sol.a_l) if sol.v_l is not None else (step.vl, step.al)
+        return Plan.fast(
             t=step.tk, gap=gap, v=v, a=a, jerk=jerk, v_l=vl, a_l=al, h=step.hs, t0=step.t0,
-            t_rem=step.t_rem, mode="follow" if step.leader else "cruise", status=sol.status, ok=sol.ok,
+            t_rem=step.t_rem, mode="follow" if leader else "cruise", status=sol.status, ok=sol.ok,
             iterations=sol.iterations, solve_time_s=sol.solve_time_s, headway_params=step.headway_params,
         )
 
     # ------------------------------------------------------------------ step
-
-    def _arrival(self, t: float, v0: float, gap: float, v_l: float) -> None:
-        """Engage or replan the arrival time with a leader (``self._t_arr``)."""
-        if self.config.arrival == "replan":
-            t_rem = self._reaching_time(v0, gap, v_l)
-            self._t_arr = t + t_rem if t_rem > 0.0 else None
-            return
-        # Engage only on a clear approach (dv > reengage_dv, L > 0), first or after an
-        # arrival: tiny residuals in steady following would otherwise start p L / dv
-        # approaches capped at t_arrival_max (measured on cut_in: a 60 s shrinking-horizon
-        # "approach" for a 1 m gap error), during which P and A change every step; the stage
-        # weights regulate such residuals anyway.
-        arrived = self._t_arr is not None and t >= self._t_arr
-        if (self._t_arr is None or arrived) and v0 - v_l > self.options.reengage_dv:
-            t_new = self._reaching_time(v0, gap, v_l)
-            if t_new > 0.0:
-                self._t_arr = t + t_new
 
     def step(self, obs: Observation) -> Command:
         """The jerk for the step starting at ``obs.t`` (never NaN, never raises for a solver problem)."""
         cfg = self.config
         self._step_no += 1
         mem = self._leader
-        mem.advance(obs)
+        kind, gap, v_l, a_l = mem.observe(obs)
+        leader = kind is _LEADER or kind is _HELD
         v0 = obs.v if math.isfinite(obs.v) else None
         a0 = obs.a if math.isfinite(obs.a) else None
-        kind, gap, v_l, a_l = mem.classify(obs)
-        leader = kind is LeaderStatus.LEADER or kind is LeaderStatus.HELD
 
         if not leader:
             self._t_arr = None
         elif v0 is not None:
-            self._arrival(obs.t, v0, gap, v_l)
+            if cfg.arrival == "replan":
+                t_new = self._reaching_time(v0, gap, v_l)
+                self._t_arr = obs.t + t_new if t_new > 0.0 else None
+            else:
+                # Engage only on a clear approach (dv > reengage_dv, L > 0), first or after
+                # an arrival: tiny residuals in steady following would otherwise start p L / dv
+                # approaches capped at t_arrival_max (measured on cut_in: a 60 s shrinking-horizon
+                # "approach" for a 1 m gap error), during which P and A change every step; the
+                # stage weights regulate such residuals anyway.
+                arrived = self._t_arr is not None and obs.t >= self._t_arr
+                if (self._t_arr is None or arrived) and v0 - v_l > self.options.reengage_dv:
+                    t_new = self._reaching_time(v0, gap, v_l)
+                    if t_new > 0.0:
+                        self._t_arr = obs.t + t_new
         t_rem = max(0.0, self._t_arr - obs.t) if (leader and self._t_arr is not None) else 0.0
         lost = mem.lost_speed
-        v_set = cfg.v_set if kind is not LeaderStatus.LOST or lost is None else min(cfg.v_set, lost)
+        v_set = cfg.v_set if kind is not _LOST or lost is None else min(cfg.v_set, lost)
 
         plan: Plan | None = None
         err = ""
@@ -389,30 +393,26 @@ class MpcQpController(Controller):
                 plan = None
         a_now = a0 if a0 is not None else 0.0
         v_now = v0 if v0 is not None else 0.0
-        info: dict[str, Any] = {
-            "t_arrival": self._t_arr if (leader and self._t_arr is not None) else math.nan,
-            "t_rem": t_rem,
-            "leader": kind,
-        }
+        t_arr = self._t_arr if (leader and self._t_arr is not None) else math.nan
+        info: dict[str, Any]
         if plan is not None:
-            info.update(solve_time_s=plan.solve_time_s, status=plan.status, iterations=plan.iterations,
-                        h=float(plan.h[-1]))
+            info = {"t_arrival": t_arr, "t_rem": t_rem, "leader": kind, "solve_time_s": plan.solve_time_s,
+                    "status": plan.status, "iterations": plan.iterations, "h": self._data.h}
         else:
-            info.update(solve_time_s=0.0, status=err, iterations=None, h=math.nan)
+            info = {"t_arrival": t_arr, "t_rem": t_rem, "leader": kind, "solve_time_s": 0.0, "status": err,
+                    "iterations": None, "h": math.nan}
 
         if plan is not None and plan.ok:
             self._last_plan, self._last_plan_step = plan, self._step_no
             mode = "follow" if leader else "cruise"
             info["mode"] = mode
-            jerk = self._clip(float(plan.jerk[0]), v_now, a_now)
-            return Command(jerk=jerk, mode=mode, solver_ok=True, fallback=False, info=info)
+            return _command(self._clip(float(plan.jerk[0]), v_now, a_now), mode, True, info)
 
         self.failures += 1
         self.fallbacks += 1
         jerk = self._fallback(obs.t, v_now, a_now, gap if leader else math.inf, v_l)
         info["mode"] = "fallback"
-        return Command(jerk=self._clip(jerk, v_now, a_now), mode="fallback", solver_ok=False,
-                       fallback=True, info=info)
+        return _command(self._clip(jerk, v_now, a_now), "fallback", False, info)
 
     def _fallback(self, t: float, v: float, a: float, gap: float, v_l: float) -> float:
         """Previous plan shifted, else the bounded braking law."""

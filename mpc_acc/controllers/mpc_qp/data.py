@@ -94,9 +94,9 @@ class StepData:
     t0, v0, a0, gap0, v_l, a_l, leader, t_rem, v_set
         The step's observation, leader flag, remaining time to arrival and set speed
         (``gap0`` is 0 without a leader: the gap is then free).
-    T_h, hs, tk, reach, h, uniform
+    T_h, hs, tk, reach, h, t_end, uniform
         Horizon, stage lengths and end times, acceleration reach of the jerk limit at
-        the stage ends, last stage length, whether every stage is one ``dt``.
+        the stage ends, last stage length and end time, whether every stage is one ``dt``.
     vq : float
         Speed of the headway slope (-1 in cruise, NaN: per stage).
     n_track : int
@@ -144,7 +144,7 @@ class StepData:
         if self.jl_const:
             self.lower[self._jerk] = -self.jl0
             self.upper[self._jerk] = self.jl0
-        self._grid_cache: dict[float, tuple[FloatArray, FloatArray, FloatArray]] = {}
+        self._grid_cache: dict[float, tuple[FloatArray, FloatArray, FloatArray, float, float]] = {}
         self._Ax_cache: dict[float, FloatArray] = {}
         self.P_cache: dict[tuple[float, int, float], FloatArray] = {}
         """P values by ``(T_h, n_track, vq)`` (compared by identity downstream: a hit is the same array)."""
@@ -175,7 +175,7 @@ class StepData:
             # P) would change every step of the last N dt of each approach.
             t_rem = 0.0
         T_h = horizon_length(t_rem, N, dt) if leader else N * dt
-        hs, tk, reach = self.grid(T_h)
+        hs, tk, reach, h, t_end = self.grid(T_h)
         # The headway S(v, v_l) of Eq. 12 is quadratic in v. The target point of every
         # tracked stage is exact, (v_l, S(v_l, v_l)) in z_ref, and the penalty is on the
         # deviation from the tangent there, gap - S - c (v - v_l). Its slope c =
@@ -189,11 +189,10 @@ class StepData:
             vq = round(max(v_l, 0.0) / step) * step
         else:
             vq = math.nan  # per stage
-        n_track = untracked_stages(tk, t_rem) if leader else 0
-        h = float(hs[-1])
+        n_track = untracked_stages(tk, t_rem) if leader and t_rem > 0.0 else 0
         self.t0, self.v0, self.a0, self.gap0, self.v_l, self.a_l = t0, v0, a0, gap0, v_l, a_l
         self.leader, self.t_rem, self.v_set, self.prev = leader, t_rem, v_set, prev
-        self.T_h, self.hs, self.tk, self.reach, self.h, self.uniform = T_h, hs, tk, reach, h, h == dt
+        self.T_h, self.hs, self.tk, self.reach, self.h, self.t_end, self.uniform = T_h, hs, tk, reach, h, t_end, h == dt
         self.vq, self.n_track = vq, n_track
         self.fast_ok = leader and n_track == N - 1 and self.fast_enabled
         self.param_key = None
@@ -286,8 +285,11 @@ class StepData:
     def _stage_lengths(self, T_h: float) -> FloatArray:
         return stage_lengths(T_h, self.N, self.dt, self.options.uniform_stages)
 
-    def grid(self, T_h: float) -> tuple[FloatArray, FloatArray, FloatArray]:
-        """Stage lengths, stage-end times and jerk reach of the grid over ``T_h`` (cached by ``T_h``)."""
+    def grid(self, T_h: float) -> tuple[FloatArray, FloatArray, FloatArray, float, float]:
+        """Stage lengths, stage-end times, jerk reach, last stage length and end time of the grid over ``T_h``.
+
+        Cached by ``T_h``.
+        """
         g = self._grid_cache.get(T_h)
         if g is None:
             if len(self._grid_cache) > _CACHE_GRIDS:
@@ -297,7 +299,7 @@ class StepData:
             # Acceleration the jerk limit can change by up to each stage end (constant
             # jerk limit only; a speed-dependent one is evaluated per step).
             reach = self.jl0 * tk[1:] if self.jl_const else np.zeros(self.N)
-            g = (hs, tk, reach)
+            g = (hs, tk, reach, float(hs[-1]), float(tk[-1]))
             self._grid_cache[T_h] = g
         return g
 

@@ -31,7 +31,7 @@ The per-step cost is linear in N (``W`` has ``O(N)`` rows and nine columns).
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
@@ -167,6 +167,11 @@ class ParametricMap:
     eq_residual: float
     n: int
     N: int
+    W: FloatArray = field(init=False, repr=False, compare=False)
+    """``Wt.T`` (a view, taken once: the transpose costs a view per step otherwise)."""
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "W", self.Wt.T)
 
     def evaluate(self, th: FloatArray, th_norm: float) -> FloatArray | None:
         """``W theta`` when every check row holds (the plan is the QP's optimum), else None.
@@ -180,7 +185,7 @@ class ParametricMap:
         """
         if not self.eq_residual * th_norm <= ROW_TOL:
             return None
-        out: FloatArray = self.Wt.T.dot(th)
+        out: FloatArray = self.W.dot(th)
         # NaN anywhere in the checks fails the comparison.
         if not float(np.maximum.reduce(out[:self.n_check])) <= 0.0:
             return None

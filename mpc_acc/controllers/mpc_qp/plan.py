@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 import numpy.typing as npt
@@ -65,6 +66,20 @@ class Plan:
     iterations: int | None
     solve_time_s: float
     headway_params: tuple[float, float, float, float]
+
+    @classmethod
+    def fast(cls, **fields: Any) -> Plan:
+        """A plan from every field by keyword, without the frozen dataclass's per-field ``__setattr__``.
+
+        The controller builds one plan a step: the generated frozen ``__init__`` sets
+        its 16 fields through ``object.__setattr__`` one by one, which measured 5-9 us
+        a step on the 2-core test machine against 1.3-2 us for this. The result is the
+        same frozen dataclass (``==``, ``repr``, ``replace`` and the refusal to assign
+        a field all work as for ``Plan(...)``); every field must be given.
+        """
+        plan = object.__new__(cls)
+        plan.__dict__.update(fields)
+        return plan
 
     @property
     def headway(self) -> FloatArray:

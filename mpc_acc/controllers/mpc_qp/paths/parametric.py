@@ -76,7 +76,7 @@ class ParametricPath:
                 and step.acc_plain and self._a_min <= step.a0 <= self._a_max):
             return None
         v_l = max(step.v_l, 0.0)
-        reg = parametric.regime(v_l, step.a_l, float(step.tk[-1]), self._t_accel)
+        reg = parametric.regime(v_l, step.a_l, step.t_end, self._t_accel)
         if reg is None:
             return None
         key = step.param_key = (step.T_h, step.n_track, step.vq, reg, step.v_set)
