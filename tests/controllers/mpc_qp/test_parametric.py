@@ -1,4 +1,4 @@
-"""The parametric form of mpc-qp's banded solve (controllers/parametric.py).
+"""The parametric form of mpc-qp's banded solve (controllers/mpc_qp/parametric.py, paths/parametric.py).
 
 Oracles: the banded solve itself (the same QP solved directly on each step's data),
 an interior-point solver (clarabel) on the same observation, and the leader
@@ -9,20 +9,18 @@ from __future__ import annotations
 
 import math
 from dataclasses import replace
-from pathlib import Path
 
 import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from mpc_acc.catalog import shipped_path
 from mpc_acc.controllers.base import ControllerConfig, Observation
 from mpc_acc.controllers.common.prediction import leader_prediction
 from mpc_acc.controllers.mpc_qp import parametric
 from mpc_acc.controllers.mpc_qp.controller import MpcQpController
 from mpc_acc.limits import PROFILES
-
-PROBLEMS = Path(__file__).resolve().parents[1] / "problems"
 
 
 def _cfg(**kw):
@@ -178,7 +176,7 @@ def test_no_map_with_a_speed_dependent_jerk_limit():
     from mpc_acc.closedloop.scenario import load_scenario
     from mpc_acc.closedloop.simulation import simulate
 
-    sc = load_scenario(PROBLEMS / "stop_and_go.toml", ["simulation.duration=30", "limits.profile=iso-15622-2018"])
+    sc = load_scenario(shipped_path("stop_and_go"), ["simulation.duration=30", "limits.profile=iso-15622-2018"])
     assert not sc.config.limits.jerk_is_constant
     runs = []
     for on in (1, 0):
@@ -198,7 +196,7 @@ def test_parametric_path_does_not_change_closed_loop(scenario):
     from mpc_acc.closedloop.scenario import load_scenario
     from mpc_acc.closedloop.simulation import simulate
 
-    sc = load_scenario(PROBLEMS / f"{scenario}.toml", ["simulation.duration=60"])
+    sc = load_scenario(shipped_path(scenario), ["simulation.duration=60"])
     runs = {}
     regimes: list[int] = []
     for on in (1, 0):

@@ -282,12 +282,11 @@ def test_unknown_option_raises():
 def test_time_gap_kept_in_closed_loop(name):
     # The profile's 1.0 s time gap must hold once established (the planned one is 1.05 s:
     # the soft constraint's sloppiness used to leave 0.9986 s on sine_leader).
-    from pathlib import Path
-
+    from mpc_acc.catalog import shipped_path
     from mpc_acc.closedloop.scenario import load_scenario
     from mpc_acc.closedloop.simulation import simulate
 
-    sc = load_scenario(Path(__file__).resolve().parents[1] / "problems" / f"{name}.toml")
+    sc = load_scenario(shipped_path(name))
     ctrl = MpcQpController(sc.config)  # unshielded: the controller's own behaviour
     res = simulate(sc, ctrl)
     m = res.metrics
@@ -406,13 +405,12 @@ def test_closed_form_path_matches_qp_in_closed_loop(scenario):
     # scenarios are the shipped ones on which the fast path is taken (an approach with a
     # constant-speed, an accelerating, a sinusoidal leader and a drive cycle).
     from dataclasses import replace
-    from pathlib import Path
 
+    from mpc_acc.catalog import shipped_path
     from mpc_acc.closedloop.scenario import load_scenario
     from mpc_acc.closedloop.simulation import simulate
 
-    path = Path(__file__).resolve().parents[1] / "problems" / f"{scenario}.toml"
-    sc = load_scenario(path, ["simulation.duration=40"])
+    sc = load_scenario(shipped_path(scenario), ["simulation.duration=40"])
     runs = {}
     for fast in (1, 0):
         cfg = replace(sc.config, options={"fast_path": fast})
