@@ -37,7 +37,7 @@ def build_parser() -> argparse.ArgumentParser:
     sub = p.add_subparsers(dest="command", required=True, parser_class=_Parser)
 
     s = sub.add_parser("solve", help="solve one approach problem")
-    s.add_argument("file", help="problem file (TOML)")
+    s.add_argument("file", help="problem file (TOML) or the name of a shipped one (mpc-acc list)")
     s.add_argument("--method", choices=("closed-form", "collocation"), default="closed-form")
     s.add_argument("--set", dest="overrides", action="append", default=[], metavar="SECTION.FIELD=VALUE",
                    help="override a field of the file (repeatable)")
@@ -53,17 +53,20 @@ def build_parser() -> argparse.ArgumentParser:
                    help="collocation: minimise J + W tf over tf as well")
 
     v = sub.add_parser("verify", help="collocation against the closed form")
-    v.add_argument("files", nargs="*", help="problem files (default: the approach files in problems/)")
+    v.add_argument("files", nargs="*", help="problem files or names (default: the shipped approach problems)")
     v.add_argument("--set", dest="overrides", action="append", default=[], metavar="SECTION.FIELD=VALUE")
     v.add_argument("--json", action="store_true", help="print one JSON object")
     m = sub.add_parser("simulate", help="run a closed-loop scenario")
-    m.add_argument("file", help="scenario file (TOML)")
+    m.add_argument("file", help="scenario file (TOML) or the name of a shipped one (mpc-acc list)")
     m.add_argument("--controller", help="registry name (default: the file's [controller] name)")
     m.add_argument("--set", dest="overrides", action="append", default=[], metavar="SECTION.FIELD=VALUE")
     m.add_argument("--json", action="store_true", help="print one JSON object")
     m.add_argument("--plot", metavar="PNG", help="write gap, speeds, acceleration, jerk and solve-time plots")
     m.add_argument("--csv", metavar="CSV", help="write the sampled run")
     m.add_argument("--no-progress", action="store_true", help="no progress bar")
+    ls = sub.add_parser("list", help="the shipped problems and scenarios, the controllers and their options")
+    ls.add_argument("--options", metavar="CONTROLLER", help="list the options of one controller")
+    ls.add_argument("--json", action="store_true", help="print one JSON object")
     r = sub.add_parser("reproduce", help="regenerate the paper's figures and tables")
     r.add_argument("--out", default="reproduction", help="output folder (default: reproduction)")
     r.add_argument("--dt", type=float, default=0.01, help="step of the GM simulation [s]")
@@ -217,6 +220,39 @@ def _cmd_solve(args: argparse.Namespace) -> int:
     return EXIT_OK if out["success"] else EXIT_SOLVER
 
 
+def _cmd_list(args: argparse.Namespace) -> int:
+    from mpc_acc.catalog import shipped
+    from mpc_acc.controllers import DESCRIPTIONS, controller_names, options_class
+
+    if args.options:
+        rows = options_class(args.options).describe()
+        if args.json:
+            print(dumps_json({"controller": args.options, "options": [
+                {"name": n, "type": k, "default": d, "allowed": a, "doc": doc} for n, k, d, a, doc in rows]}))
+        else:
+            print(f"options of {args.options} (--set controller.options.NAME=VALUE, or [controller.options]):")
+            for n, k, d, a, doc in rows:
+                print(f"  {n:24s} {k:6s} default {d!r:10s} {a}: {doc}")
+            if not rows:
+                print("  (none)")
+        return EXIT_OK
+    problems = shipped()
+    if args.json:
+        print(dumps_json({
+            "problems": [{"name": s.name, "kind": s.kind, "description": s.description} for s in problems],
+            "controllers": [{"name": n, "description": DESCRIPTIONS.get(n, "")} for n in controller_names()]}))
+        return EXIT_OK
+    for kind, verb in (("approach", "mpc-acc solve NAME"), ("scenario", "mpc-acc simulate NAME")):
+        print(f"{kind} problems ({verb}):")
+        for s in problems:
+            if s.kind == kind:
+                print(f"  {s.name:22s} {s.description}")
+    print("controllers (--controller NAME; options: mpc-acc list --options NAME):")
+    for n in controller_names():
+        print(f"  {n:22s} {DESCRIPTIONS.get(n, '')}")
+    return EXIT_OK
+
+
 def _cmd_verify(args: argparse.Namespace) -> int:
     from mpc_acc.approach.verify import verify
 
@@ -258,6 +294,8 @@ def main(argv: Sequence[str] | None = None) -> int:
             return _cmd_verify(args)
         if args.command == "simulate":
             return _cmd_simulate(args)
+        if args.command == "list":
+            return _cmd_list(args)
         if args.command == "reproduce":
             return _cmd_reproduce(args)
         if args.command == "bench":

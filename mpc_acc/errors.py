@@ -13,6 +13,7 @@ from typing import Any
 __all__ = [
     "InputError",
     "MpcAccError",
+    "OptionError",
     "ParameterError",
     "ProblemError",
     "SolverError",
@@ -72,3 +73,12 @@ class ParameterError(InputError):
 
 class SolverError(MpcAccError, RuntimeError):
     """A numerical solver failed in a way the caller must handle."""
+
+
+class OptionError(ProblemError, ParameterError):
+    """A controller option is unknown, of the wrong type or out of its range.
+
+    Both a :class:`ProblemError` (it names the field ``controller.options.NAME``,
+    the value and the allowed range, and a file when it came from one) and a
+    :class:`ParameterError`.
+    """

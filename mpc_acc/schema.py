@@ -28,8 +28,11 @@ class Field:
 
     Attributes
     ----------
-    kind : {"float", "int", "str", "bool"}
-        The TOML type expected (an integer is accepted for a float).
+    kind : {"float", "int", "str", "bool", "table"}
+        The TOML type expected (an integer is accepted for a float); a
+        ``"table"`` is a sub-table of free keys that its consumer validates
+        (``[controller.options]``), set from the command line as
+        ``--set section.field.key=value``.
     lo, hi : float
         Range of a number; ``lo_open`` / ``hi_open`` make the ends exclusive.
     unit : str
@@ -60,6 +63,8 @@ class Field:
             return "one of " + ", ".join(self.choices) if self.choices else "a string"
         if self.kind == "bool":
             return "true or false"
+        if self.kind == "table":
+            return "a table of key = value"
         unit = f" {self.unit}" if self.unit else ""
         what = "an integer" if self.kind == "int" else "a finite number"
         lo_b = "(" if self.lo_open else "["
@@ -76,6 +81,10 @@ class Field:
             if self.choices and value not in self.choices:
                 raise ProblemError(name, value, self.allowed(), source, reason="unknown value")
             return value
+        if self.kind == "table":
+            if not isinstance(value, dict):
+                raise ProblemError(name, value, self.allowed(), source, reason="expected a table")
+            return dict(value)
         if self.kind == "bool":
             if not isinstance(value, bool):
                 raise ProblemError(name, value, self.allowed(), source, reason="expected true or false")
@@ -125,12 +134,14 @@ def parse_override(text: str) -> tuple[str, str, Any]:
     """Split ``section.field=value`` into its parts; the value is read as TOML.
 
     A value that is not a TOML literal (``none``, ``udds``) is taken as a string.
+    The field may itself be dotted (``controller.options.w_u=2`` gives field
+    ``options.w_u``) for a field of kind ``"table"``.
     """
     src = f"--set {text}"
     key, sep, value = text.partition("=")
     key = key.strip()
     section, dot, field = key.partition(".")
-    if not sep or not dot or not section or not field or "." in field:
+    if not sep or not dot or not section or not field or field.count(".") > 1 or field.endswith("."):
         raise InputError(f"{src}: expected section.field=value, e.g. driver.p=2.0")
     value = value.strip()
     if value == "":
@@ -165,6 +176,7 @@ def apply_overrides(
     out = {k: dict(v) if isinstance(v, dict) else v for k, v in data.items()}
     for item in overrides:
         section, field, value = parse_override(item)
+        field, _, sub = field.partition(".")
         if section not in schema:
             raise InputError(
                 f"--set {item}: unknown section '{section}' (known: {', '.join(schema)})"
@@ -174,11 +186,22 @@ def apply_overrides(
                 f"--set {item}: unknown field '{section}.{field}' "
                 f"(known in [{section}]: {', '.join(schema[section])})"
             )
+        if sub and schema[section][field].kind != "table":
+            raise InputError(f"--set {item}: '{section}.{field}' is not a table (expected section.field=value)")
+        if not sub and schema[section][field].kind == "table":
+            raise InputError(f"--set {item}: '{section}.{field}' is a table: set one key, "
+                             f"e.g. --set {section}.{field}.NAME=value")
         sec = out.get(section)
         if not isinstance(sec, dict):
             sec = {}
             out[section] = sec
-        sec[field] = value
+        if sub:
+            table = sec.get(field)
+            table = dict(table) if isinstance(table, dict) else {}
+            table[sub] = value
+            sec[field] = table
+        else:
+            sec[field] = value
         if exclusive and (section, field) in exclusive:
             other_sec, other_field = exclusive[(section, field)]
             other = out.get(other_sec)

@@ -27,8 +27,8 @@ from mpc_acc.tools.reproduce import (
 )
 
 
-def _run(name, v0, gap0, v_l, duration, dt=0.05, **opts):
-    cfg = ControllerConfig(dt=dt, limits=PROFILES["none"], options=opts)
+def _run(name, v0, gap0, v_l, duration, dt=0.05, params=None):
+    cfg = ControllerConfig(dt=dt, limits=PROFILES["none"], options=params.to_dict() if params else {})
     sc = Scenario(name="t", v0=v0, a0=0.0, gap0=gap0, leader=ConstantSpeedLeader(v_l), duration=duration, dt=dt,
                   limits=PROFILES["none"], controller=name, config=cfg)
     return simulate(sc, make_controller(name, cfg))
@@ -61,7 +61,7 @@ def test_gm_invariant_gives_final_gap():
 
 def test_gm_delay_is_a_pure_shift():
     """With tau_d a multiple of dt the first reaction comes exactly tau_d late."""
-    cfg = ControllerConfig(dt=0.05, options={"gm": GMParams(tau_d=0.25)})
+    cfg = ControllerConfig(dt=0.05, options=GMParams(tau_d=0.25).to_dict())
     ctrl = GMController(cfg)
     obs = Observation(t=0, v=20.0, a=-0.3, gap=40.0, v_l=10.0, a_l=0.0)
     ctrl.reset(obs)
@@ -73,7 +73,7 @@ def test_gm_delay_is_a_pure_shift():
 def test_helly_steady_state_gap():
     """Steady state of Eq. 2: zero relative speed and gap = D = alpha + beta v."""
     p = HellyParams(c1=0.5, c2=0.125, alpha=6.0, beta=1.0, tau_d=0.0)
-    r = _run("helly", 10.0, 30.0, 10.0, 120.0, helly=p)
+    r = _run("helly", 10.0, 30.0, 10.0, 120.0, params=p)
     assert r.metrics["final_gap"] == pytest.approx(6.0 + 1.0 * 10.0, abs=1e-3)
     assert abs(r.metrics["final_rel_speed"]) < 1e-4
 
@@ -83,7 +83,7 @@ def test_idm_equilibrium_and_free_road():
     for v in (5.0, 10.0, 20.0):
         s = idm_equilibrium_gap(p, v)
         assert idm_accel(p, v, v, s) == pytest.approx(0.0, abs=1e-12)
-    r = _run("idm", 10.0, 40.0, 10.0, 200.0, idm=p)
+    r = _run("idm", 10.0, 40.0, 10.0, 200.0, params=p)
     assert r.metrics["final_gap"] == pytest.approx(idm_equilibrium_gap(p, 10.0), abs=1e-3)
     assert idm_accel(p, 0.0, 0.0, math.inf) == pytest.approx(p.a_max)
     assert idm_accel(p, p.v0, 0.0, math.inf) == pytest.approx(0.0)
@@ -136,9 +136,9 @@ def test_reproduction_rows_agree_with_paper(tmp_path):
 
 
 @pytest.mark.parametrize(("controller", "override", "needle"), [
-    ("gm", "gm.tau_d=-0.5", "tau_d"), ("gm", "gm.l=4", "GM parameter l"), ("gm", "gm.m=-1", "GM parameter m"),
-    ("idm", "idm.T=0", "IDM parameter T"), ("idm", "idm.T=-1", "IDM parameter T"),
-    ("helly", "helly.tau_d=-1", "Helly parameter tau_d"), ("gm", "gm.c=abc", "gm.c"),
+    ("gm", "gm.tau_d=-0.5", "tau_d"), ("gm", "gm.l=4", "gm.l = 4"), ("gm", "gm.m=-1", "gm.m = -1"),
+    ("idm", "idm.T=0", "idm.T = 0"), ("idm", "idm.T=-1", "idm.T = -1"),
+    ("helly", "helly.tau_d=-1", "helly.tau_d = -1"), ("gm", "gm.c=abc", "gm.c"),
 ])
 def test_bad_model_parameters_exit_2(problems_dir, capsys, controller, override, needle):
     rc = main(["simulate", str(problems_dir / "closed_loop_approach.toml"), "--controller", controller,
@@ -151,5 +151,6 @@ def test_model_parameters_reach_the_model(problems_dir):
     from mpc_acc.closedloop.scenario import load_scenario
 
     sc = load_scenario(problems_dir / "closed_loop_approach.toml", ["idm.T=2.0", "gm.c=0.5"])
-    assert sc.config.options["idm"].T == 2.0 and sc.config.options["gm"].c == 0.5
-    assert sc.config.options["gm"].tau_d == sc.config.tau_d  # the driver's reaction time by default
+    assert sc.config_for("idm").options["T"] == 2.0 and sc.config_for("gm").options["c"] == 0.5
+    assert sc.config_for("gm").options["tau_d"] == sc.config.tau_d  # the driver's reaction time by default
+    assert make_controller("idm", sc.config_for("idm")).params.T == 2.0

@@ -6,10 +6,12 @@ A scenario file extends the approach format (see ``problems/README.md``)::
     [leader]     profile = "constant" | "braking" | "stop_and_go" | "sine" | "cut_in" | "trace"
                  gap, speed, accel and the profile's parameters
     [controller] name, horizon, solver, arrival, v_set, detection_range
+    [controller.options]  any option of the chosen controller (validated by its options class)
 """
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
@@ -27,7 +29,7 @@ from mpc_acc.closedloop.leaders import (
     load_trace,
 )
 from mpc_acc.controllers.base import ControllerConfig
-from mpc_acc.errors import InputError, ProblemError
+from mpc_acc.errors import InputError, OptionError, ProblemError
 from mpc_acc.limits import PROFILES, LimitProfile, get_profile
 from mpc_acc.schema import Field, Schema, apply_overrides, read_toml, validate
 
@@ -74,6 +76,7 @@ SCENARIO_SCHEMA: Schema = {
         "arrival": Field("str", choices=("fixed", "replan"), default="fixed"),
         "v_set": Field(lo=7.0, hi=MAX_SPEED, unit="m/s", default=30.0),
         "detection_range": Field(lo=0.0, hi=10_000.0, lo_open=True, unit="m", default=200.0),
+        "options": Field("table", default=None),
     },
     # Driver-model parameters (optional; the models validate their own ranges).
     "gm": {k: Field(default=None) for k in ("c", "l", "m", "tau_d")},
@@ -105,7 +108,12 @@ class Scenario:
     controller : str
         Registry name of the controller.
     config : ControllerConfig
-        Settings handed to the controller.
+        Settings handed to the scenario's controller (its ``options`` are those
+        of :meth:`config_for` ``(controller)``).
+    model_options : dict
+        Controller name -> its options from this file: ``[controller.options]``
+        for the scenario's controller, and the ``[gm]``, ``[helly]``, ``[idm]``
+        sections (with their run-dependent defaults) for the driver models.
     source : str or None
         The file it came from.
     notes : tuple of str
@@ -125,11 +133,23 @@ class Scenario:
     config: ControllerConfig = field(default_factory=ControllerConfig)
     source: str | None = None
     notes: tuple[str, ...] = ()
+    model_options: Mapping[str, Mapping[str, Any]] = field(default_factory=dict)
 
     @property
     def steps(self) -> int:
         """Number of control steps."""
         return max(1, round(self.duration / self.dt))
+
+    def config_for(self, controller: str) -> ControllerConfig:
+        """The controller settings of this run for ``controller`` (a registry name).
+
+        The scenario's own controller gets :attr:`config`; another gets the same
+        settings with the options this file gives for it (its ``[gm]``-style
+        section), so that ``simulate(scenario, "gm")`` runs GM as the file says.
+        """
+        if controller == self.controller:
+            return self.config
+        return replace(self.config, options=dict(self.model_options.get(controller, {})))
 
 
 def _leader(ld: dict[str, Any], dt: float, source: str | None) -> tuple[Leader, tuple[str, ...]]:
@@ -161,26 +181,39 @@ def _leader(ld: dict[str, Any], dt: float, source: str | None) -> tuple[Leader, 
 
 
 def _model_options(v: dict[str, dict[str, Any]], dr: dict[str, Any], ct: dict[str, Any],
-                   source: str | None) -> dict[str, Any]:
-    """Parameters of the driver models from the ``[gm]``, ``[helly]``, ``[idm]`` sections."""
-    from mpc_acc.controllers.drivers.gm import GMParams
-    from mpc_acc.controllers.drivers.helly import HellyParams
-    from mpc_acc.controllers.drivers.idm import IDMParams
-    from mpc_acc.errors import ParameterError
+                   source: str | None) -> dict[str, dict[str, Any]]:
+    """Options of every controller this file configures, validated by the controllers' option classes.
 
-    defaults: dict[str, Any] = {
-        "gm": GMParams(tau_d=dr["tau_d"]),
-        "helly": HellyParams(alpha=dr["P"], beta=dr["tau_d"], tau_d=dr["tau_d"]),
-        "idm": IDMParams(v0=ct["v_set"]),
+    The driver models' sections ``[gm]``, ``[helly]``, ``[idm]`` sit beneath their
+    run-dependent defaults (the reaction delay and the Helly headway from
+    ``[driver]``, the IDM desired speed from ``controller.v_set``);
+    ``[controller.options]`` applies to ``controller.name`` and comes last.
+    """
+    from mpc_acc.controllers import options_class
+
+    out: dict[str, dict[str, Any]] = {
+        "gm": {"tau_d": dr["tau_d"]},
+        "helly": {"alpha": dr["P"], "beta": dr["tau_d"], "tau_d": dr["tau_d"]},
+        "idm": {"v0": ct["v_set"]},
     }
-    out: dict[str, Any] = {}
-    for sec, base in defaults.items():
-        given = {k: val for k, val in v[sec].items() if val is not None}
+    for sec in ("gm", "helly", "idm"):
+        out[sec].update({k: val for k, val in v[sec].items() if val is not None})
         try:
-            out[sec] = replace(base, **given)
-        except ParameterError as exc:
-            where = f"{source}: " if source else ""
-            raise ParameterError(f"{where}[{sec}] {exc}") from None
+            options_class(sec).from_mapping(out[sec], owner=sec)
+        except OptionError as exc:
+            raise ProblemError(f"{sec}.{exc.field.rsplit('.', 1)[-1]}", exc.value, exc.allowed, source,
+                               reason=f"out of range for {sec}") from None
+    own = ct["options"] or {}
+    name = ct["name"]
+    merged = {**out.get(name, {}), **own}
+    try:
+        options_class(name).from_mapping(merged, owner=name)
+    except OptionError as exc:
+        raise ProblemError(exc.field, exc.value, exc.allowed, source,
+                           reason=str(exc).split(": ", 1)[-1].split(" (allowed")[0]) from None
+    if "shield" in own and not isinstance(own["shield"], bool):
+        raise ProblemError("controller.options.shield", own["shield"], "true or false", source)
+    out[name] = merged
     return out
 
 
@@ -208,12 +241,12 @@ def scenario_from_dict(data: dict[str, Any], source: str | None = None, name: st
     config = ControllerConfig(
         dt=sim["dt"], horizon=ct["horizon"], limits=limits, P=dr["P"], tau_d=dr["tau_d"], d=dr["d"],
         d_l=dr["d_l"], p=dr["p"], v_set=ct["v_set"], detection_range=ct["detection_range"],
-        solver=solver, arrival=ct["arrival"], options=options,
+        solver=solver, arrival=ct["arrival"], options=options[ct["name"]],
     )
     return Scenario(
         name=v["problem"]["name"] or name, v0=f["speed"], a0=f["accel"], gap0=ld["gap"], leader=leader,
         duration=sim["duration"], dt=sim["dt"], lag=f["lag"], limits=limits, controller=ct["name"],
-        config=config, source=source, notes=notes,
+        config=config, source=source, notes=notes, model_options=options,
     )
 
 

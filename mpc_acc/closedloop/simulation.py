@@ -127,7 +127,8 @@ def simulate(
         Called as ``progress(step, steps)``.
     """
     if controller is None or isinstance(controller, str):
-        ctrl = make_controller(controller or scenario.controller, scenario.config)
+        name = controller or scenario.controller
+        ctrl = make_controller(name, scenario.config_for(name))
     else:
         ctrl = controller
     dt, n = scenario.dt, scenario.steps

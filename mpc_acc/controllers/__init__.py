@@ -17,16 +17,21 @@ from __future__ import annotations
 import importlib
 
 from mpc_acc.controllers.base import Command, Controller, ControllerConfig, Observation
-from mpc_acc.errors import ParameterError
+from mpc_acc.controllers.options import Options
+from mpc_acc.errors import OptionError, ParameterError
 
 __all__ = [
+    "DESCRIPTIONS",
     "REGISTRY",
     "Command",
     "Controller",
     "ControllerConfig",
     "Observation",
+    "Options",
+    "controller_class",
     "controller_names",
     "make_controller",
+    "options_class",
     "validate_solver",
 ]
 
@@ -40,6 +45,16 @@ REGISTRY: dict[str, str] = {
 }
 """Controller name -> ``module:class`` (imported on first use)."""
 
+DESCRIPTIONS: dict[str, str] = {
+    "minjerk": "the analytic quintic of Eq. 14 replanned every step",
+    "mpc-qp": "receding-horizon minimum-jerk QP (OSQP directly, or any qpsolvers backend); shielded",
+    "mpc-nlp": "the same problem with the exact Eq. 12 headway, CasADi + IPOPT; shielded",
+    "gm": "GM car following (Gazis, Herman, Rothery 1961), Eq. 1",
+    "helly": "Helly (1959), Eq. 2",
+    "idm": "Intelligent Driver Model (Treiber, Hennecke, Helbing 2000)",
+}
+"""Controller name -> one line (``mpc-acc list``)."""
+
 DEFAULT_SOLVER = {"mpc-qp": "osqp", "mpc-nlp": "ipopt"}
 
 
@@ -48,11 +63,23 @@ def controller_names() -> list[str]:
     return list(REGISTRY)
 
 
-def _class(name: str) -> type[Controller]:
+def controller_class(name: str) -> type[Controller]:
+    """The class registered as ``name`` (imported on first use).
+
+    Raises
+    ------
+    ParameterError
+        If no controller has that name.
+    """
     if name not in REGISTRY:
         raise ParameterError(f"unknown controller {name!r} (known: {', '.join(REGISTRY)})")
     module, cls = REGISTRY[name].split(":")
     return getattr(importlib.import_module(module), cls)
+
+
+def options_class(name: str) -> type[Options]:
+    """The typed options class of the controller registered as ``name``."""
+    return controller_class(name).Options
 
 
 def qp_solver_names() -> list[str]:
@@ -105,10 +132,14 @@ def make_controller(name: str, config: ControllerConfig) -> Controller:
     is false; ``options["shield"]`` may also be a
     :class:`~mpc_acc.controllers.safety.ShieldConfig`.
     """
-    ctrl = _class(name)(config)
+    from mpc_acc.controllers.safety import SafetyShield, ShieldConfig
+
     shield = config.options.get("shield", name in SHIELDED)
+    if not isinstance(shield, bool | ShieldConfig) and shield is not None:
+        raise OptionError("controller.options.shield", shield, "true, false or a ShieldConfig",
+                          reason=f"wrong type for {name}")
+    ctrl = controller_class(name)(config)
     if shield is False or shield is None:
         return ctrl
-    from mpc_acc.controllers.safety import SafetyShield, ShieldConfig
 
     return SafetyShield(ctrl, shield if isinstance(shield, ShieldConfig) else None)

@@ -13,8 +13,9 @@ from __future__ import annotations
 import math
 from abc import ABC, abstractmethod
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, ClassVar
 
+from mpc_acc.controllers.options import Options as _Options
 from mpc_acc.errors import ParameterError
 from mpc_acc.limits import PROFILES, LimitProfile
 
@@ -113,8 +114,12 @@ class ControllerConfig:
     arrival : {"fixed", "replan"}
         Arrival time fixed at engagement (shrinking horizon) or recomputed
         from p every step.
-    options : dict
-        Controller-specific extras.
+    options : mapping
+        The controller's own options by name, validated by its typed options
+        class (``type(controller).Options``; unknown keys raise
+        :class:`~mpc_acc.errors.ParameterError`), plus ``shield`` (bool or
+        :class:`~mpc_acc.controllers.safety.ShieldConfig`) for
+        :func:`~mpc_acc.controllers.make_controller`.
     """
 
     dt: float = 0.1
@@ -152,6 +157,8 @@ class Controller(ABC):
     """
 
     name: str = "base"
+    Options: ClassVar[type[_Options]] = _Options
+    """The controller's typed options (:mod:`mpc_acc.controllers.options`); none by default."""
 
     def __init__(self, config: ControllerConfig) -> None:
         self.config = config

@@ -27,7 +27,7 @@ import typing
 from collections.abc import Mapping
 from typing import Any, ClassVar, Self
 
-from mpc_acc.errors import ParameterError
+from mpc_acc.errors import OptionError, ParameterError
 
 __all__ = ["Options", "option"]
 
@@ -67,6 +67,7 @@ def _allowed(kind: type, meta: Mapping[str, Any]) -> str:
     return f"{what} in {left}{lo_s}, {hi_s}{right}"
 
 
+@dataclasses.dataclass(frozen=True)
 class Options:
     """Base of the typed option groups of the controllers (subclasses are frozen dataclasses)."""
 
@@ -78,14 +79,14 @@ class Options:
     def field_types(cls) -> dict[str, type]:
         """Field name -> its type (``bool``, ``int``, ``float``, ``str`` or another class)."""
         hints = typing.get_type_hints(cls)
-        return {f.name: hints[f.name] for f in dataclasses.fields(cls)}  # type: ignore[arg-type]
+        return {f.name: hints[f.name] for f in dataclasses.fields(cls)}
 
     @classmethod
     def describe(cls) -> list[tuple[str, str, Any, str, str]]:
         """``(name, type, default, allowed, doc)`` of every option, in declaration order."""
         types = cls.field_types()
         out = []
-        for f in dataclasses.fields(cls):  # type: ignore[arg-type]
+        for f in dataclasses.fields(cls):
             kind = types[f.name]
             out.append((f.name, getattr(kind, "__name__", str(kind)), f.default, _allowed(kind, f.metadata),
                         f.metadata.get("doc", "")))
@@ -95,13 +96,13 @@ class Options:
     def check(cls, name: str, value: Any, owner: str) -> Any:
         """``value`` converted to option ``name``'s type, or :class:`ParameterError` naming the range."""
         types = cls.field_types()
+        field = f"controller.options.{name}"
         if name not in types:
-            known = ", ".join(sorted(types))
-            raise ParameterError(f"controller.options.{name} is unknown for {owner} (allowed: {known})")
+            known = ", ".join(sorted(types)) or "none"
+            raise OptionError(field, value, known, reason=f"unknown option for {owner}")
         kind = types[name]
-        meta = next(f.metadata for f in dataclasses.fields(cls) if f.name == name)  # type: ignore[arg-type]
-        bad = ParameterError(f"controller.options.{name} = {value!r} out of range for {owner} "
-                             f"(allowed: {_allowed(kind, meta)})")
+        meta = next(f.metadata for f in dataclasses.fields(cls) if f.name == name)
+        bad = OptionError(field, value, _allowed(kind, meta), reason=f"out of range for {owner}")
         if kind is bool:
             if isinstance(value, bool):
                 return value
@@ -128,11 +129,12 @@ class Options:
                 raise bad
             return value
         if isinstance(kind, type) and not isinstance(value, kind):
-            raise ParameterError(f"controller.options.{name} = {value!r} must be a {kind.__name__} for {owner}")
+            raise OptionError(field, value, f"a {kind.__name__}", reason=f"wrong type for {owner}")
         return value
 
     @classmethod
-    def from_mapping(cls, values: Mapping[str, Any] | Self | None, owner: str) -> Self:
+    def from_mapping(cls, values: Mapping[str, Any] | Self | None, owner: str,
+                     defaults: Mapping[str, Any] | None = None) -> Self:
         """Validated options from a mapping (unknown keys and out-of-range values raise).
 
         Parameters
@@ -141,21 +143,26 @@ class Options:
             Option name -> value; an instance of this class is returned as it is.
         owner : str
             The controller's name, for messages.
+        defaults : mapping, optional
+            Defaults that depend on the run (e.g. Helly's standstill gap from
+            ``driver.P``), applied beneath ``values``.
 
         Raises
         ------
-        ParameterError
-            One line naming the option, the value and the allowed range.
+        OptionError
+            (a :class:`~mpc_acc.errors.ParameterError`) One line naming the
+            option, the value and the allowed range.
         """
+        base = dict(defaults or {})
         if values is None:
-            return cls()
+            return cls(**base)
         if isinstance(values, Options):
             if not isinstance(values, cls):
                 raise ParameterError(f"options for {owner} must be {cls.__name__}, not {type(values).__name__}")
             return values
         checked = {k: cls.check(k, v, owner) for k, v in values.items() if k not in cls.extra_keys}
-        return cls(**checked)
+        return cls(**{**base, **checked})
 
     def to_dict(self) -> dict[str, Any]:
         """The options as a plain dict (JSON-ready where the values are)."""
-        return {f.name: getattr(self, f.name) for f in dataclasses.fields(self)}  # type: ignore[arg-type]
+        return {f.name: getattr(self, f.name) for f in dataclasses.fields(self)}

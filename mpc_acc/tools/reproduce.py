@@ -95,7 +95,7 @@ def gm_final_gap_no_delay(p: GMParams, v0: float, gap0: float, v_l: float) -> fl
 def run_gm(p: GMParams, v0: float, a0: float, case: SimulatorCase = SIMULATOR, dt: float = 0.01,
            duration: float = 60.0) -> SimResult:
     """The GM model from the simulator state, closed loop against the constant-speed leader."""
-    cfg = ControllerConfig(dt=dt, limits=PROFILES["none"], options={"gm": p})
+    cfg = ControllerConfig(dt=dt, limits=PROFILES["none"], options=p.to_dict())
     sc = Scenario(name="simulator_gm", v0=v0, a0=a0, gap0=case.gap_brake, leader=ConstantSpeedLeader(case.v_l),
                   duration=duration, dt=dt, limits=PROFILES["none"], controller="gm", config=cfg)
     return simulate(sc, GMController(cfg))

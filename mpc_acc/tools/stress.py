@@ -156,7 +156,7 @@ def _one(args: tuple[str, int, float, bool]) -> dict[str, Any]:
     rng = np.random.default_rng(seed)
     sc = random_case(rng, PROFILES["jis-d0801"], duration=duration, controller=name)
     try:
-        ctrl = _controller(name, sc.config)
+        ctrl = _controller(name, sc.config_for(name))
         if faults:
             ctrl = FaultyObservations(ctrl, rng)
         res = simulate(sc, ctrl)

@@ -13,6 +13,7 @@ from dataclasses import dataclass
 from mpc_acc.controllers.base import Command, Controller, ControllerConfig, Observation
 from mpc_acc.controllers.drivers.delay import DelayBuffer
 from mpc_acc.controllers.drivers.params import ParamRange, check_ranges
+from mpc_acc.controllers.options import Options, option
 from mpc_acc.errors import ParameterError
 
 __all__ = ["GMController", "GMParams", "gm_accel"]
@@ -26,7 +27,7 @@ _RANGES: dict[str, ParamRange] = {
 
 
 @dataclass(frozen=True)
-class GMParams:
+class GMParams(Options):
     """Parameters of the GM model.
 
     Defaults are those Hiraoka et al. (2005) used for their driving-simulator
@@ -45,10 +46,10 @@ class GMParams:
         Reaction delay [s], in [0, 5].
     """
 
-    c: float = 0.9
-    l: float = 1.1  # noqa: E741 - the model's own symbol
-    m: float = 1.0
-    tau_d: float = 0.249
+    c: float = option(0.9, lo=0.0, hi=100.0, lo_open=True, doc="sensitivity [m^(l-m) s^(m-1)]")
+    l: float = option(1.1, lo=0.0, hi=3.0, doc="headway exponent [-]")  # noqa: E741 - the model's own symbol
+    m: float = option(1.0, lo=0.0, hi=3.0, doc="speed exponent [-]")
+    tau_d: float = option(0.249, lo=0.0, hi=5.0, doc="reaction delay [s] (default in a scenario: driver.tau_d)")
 
     def __post_init__(self) -> None:
         check_ranges("GM", vars(self), _RANGES)
@@ -62,15 +63,15 @@ def gm_accel(p: GMParams, v: float, v_l: float, gap: float) -> float:
 
 
 class GMController(Controller):
-    """GM model as a controller; ``config.options["gm"]`` may hold a :class:`GMParams`."""
+    """GM model as a controller; ``config.options`` holds :class:`GMParams` fields (``c``, ``l``, ``m``, ``tau_d``)."""
+
+    Options = GMParams
 
     name = "gm"
 
     def __init__(self, config: ControllerConfig) -> None:
         super().__init__(config)
-        p = config.options.get("gm", GMParams())
-        if not isinstance(p, GMParams):
-            raise ParameterError(f"options['gm'] must be GMParams, got {type(p).__name__}")
+        p = GMParams.from_mapping(config.options, owner=self.name)
         self.params = p
         self.delay = DelayBuffer(p.tau_d, config.dt)
 

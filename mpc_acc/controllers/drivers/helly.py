@@ -14,7 +14,7 @@ from dataclasses import dataclass
 from mpc_acc.controllers.base import Command, Controller, ControllerConfig, Observation
 from mpc_acc.controllers.drivers.delay import DelayBuffer
 from mpc_acc.controllers.drivers.params import ParamRange, check_ranges
-from mpc_acc.errors import ParameterError
+from mpc_acc.controllers.options import Options, option
 
 __all__ = ["HellyController", "HellyParams", "helly_accel"]
 
@@ -29,7 +29,7 @@ _RANGES: dict[str, ParamRange] = {
 
 
 @dataclass(frozen=True)
-class HellyParams:
+class HellyParams(Options):
     """Parameters of the Helly model.
 
     Source: W. Helly (1959), "Simulation of bottlenecks in single lane traffic
@@ -54,12 +54,12 @@ class HellyParams:
         Reaction delay [s], in [0, 5].
     """
 
-    c1: float = 0.5
-    c2: float = 0.125
-    alpha: float = 6.0
-    beta: float = 1.0
-    gamma: float = 0.0
-    tau_d: float = 0.249
+    c1: float = option(0.5, lo=0.0, hi=10.0, doc="relative-speed gain [1/s]")
+    c2: float = option(0.125, lo=0.0, hi=10.0, doc="headway gain [1/s^2]")
+    alpha: float = option(6.0, lo=0.0, hi=100.0, doc="desired headway at standstill [m] (default: driver.P)")
+    beta: float = option(1.0, lo=0.0, hi=10.0, doc="desired time headway [s] (default: driver.tau_d)")
+    gamma: float = option(0.0, lo=-10.0, hi=10.0, doc="acceleration term of the desired headway [s^2]")
+    tau_d: float = option(0.249, lo=0.0, hi=5.0, doc="reaction delay [s] (default in a scenario: driver.tau_d)")
 
     def __post_init__(self) -> None:
         check_ranges("Helly", vars(self), _RANGES)
@@ -71,15 +71,19 @@ def helly_accel(p: HellyParams, v: float, a: float, v_l: float, gap: float) -> f
 
 
 class HellyController(Controller):
-    """Helly model as a controller; ``config.options["helly"]`` may hold a :class:`HellyParams`."""
+    """Helly model as a controller; ``config.options`` holds :class:`HellyParams` fields.
+
+    ``alpha`` and ``beta`` default to ``config.P`` and ``config.tau_d``.
+    """
+
+    Options = HellyParams
 
     name = "helly"
 
     def __init__(self, config: ControllerConfig) -> None:
         super().__init__(config)
-        p = config.options.get("helly", HellyParams(alpha=config.P, beta=config.tau_d))
-        if not isinstance(p, HellyParams):
-            raise ParameterError(f"options['helly'] must be HellyParams, got {type(p).__name__}")
+        p = HellyParams.from_mapping(config.options, owner=self.name,
+                                     defaults={"alpha": config.P, "beta": config.tau_d})
         self.params = p
         self.delay = DelayBuffer(p.tau_d, config.dt)
 

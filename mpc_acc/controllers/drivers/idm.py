@@ -13,7 +13,7 @@ from dataclasses import dataclass
 
 from mpc_acc.controllers.base import Command, Controller, ControllerConfig, Observation
 from mpc_acc.controllers.drivers.params import ParamRange, check_ranges
-from mpc_acc.errors import ParameterError
+from mpc_acc.controllers.options import Options, option
 
 __all__ = ["IDMController", "IDMParams", "idm_accel", "idm_equilibrium_gap"]
 
@@ -28,7 +28,7 @@ _RANGES: dict[str, ParamRange] = {
 
 
 @dataclass(frozen=True)
-class IDMParams:
+class IDMParams(Options):
     """IDM parameters.
 
     Defaults as in Treiber, Hennecke, Helbing (2000), "Congested traffic
@@ -51,12 +51,12 @@ class IDMParams:
         Acceleration exponent, > 0.
     """
 
-    v0: float = 30.0
-    T: float = 1.5
-    a_max: float = 1.0
-    b: float = 1.5
-    s0: float = 2.0
-    delta: float = 4.0
+    v0: float = option(30.0, lo=0.0, hi=100.0, lo_open=True, doc="desired speed [m/s] (default: controller.v_set)")
+    T: float = option(1.5, lo=0.0, hi=10.0, lo_open=True, doc="safe time headway [s]")
+    a_max: float = option(1.0, lo=0.0, hi=10.0, lo_open=True, doc="maximum acceleration [m/s^2]")
+    b: float = option(1.5, lo=0.0, hi=15.0, lo_open=True, doc="comfortable deceleration [m/s^2]")
+    s0: float = option(2.0, lo=0.0, hi=100.0, doc="jam distance [m]")
+    delta: float = option(4.0, lo=0.0, hi=20.0, lo_open=True, doc="acceleration exponent [-]")
 
     def __post_init__(self) -> None:
         check_ranges("IDM", vars(self), _RANGES)
@@ -77,15 +77,15 @@ def idm_equilibrium_gap(p: IDMParams, v: float) -> float:
 
 
 class IDMController(Controller):
-    """IDM as a controller; ``config.options["idm"]`` may hold :class:`IDMParams`."""
+    """IDM as a controller; ``config.options`` holds :class:`IDMParams` fields (``v0`` defaults to ``config.v_set``)."""
+
+    Options = IDMParams
 
     name = "idm"
 
     def __init__(self, config: ControllerConfig) -> None:
         super().__init__(config)
-        p = config.options.get("idm", IDMParams(v0=config.v_set))
-        if not isinstance(p, IDMParams):
-            raise ParameterError(f"options['idm'] must be IDMParams, got {type(p).__name__}")
+        p = IDMParams.from_mapping(config.options, owner=self.name, defaults={"v0": config.v_set})
         self.params = p
 
     def reset(self, obs: Observation) -> None:

@@ -39,10 +39,12 @@ within the limits after one step; the clip is counted (``self.clipped``).
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 
 from mpc_acc.approach.closed_form import evaluate, quintic_coefficients, quintic_leading
 from mpc_acc.controllers.base import Command, Controller, ControllerConfig, Observation
 from mpc_acc.controllers.common.commands import clip_jerk
+from mpc_acc.controllers.options import Options, option
 
 __all__ = ["MinJerkController", "leader_prediction"]
 
@@ -70,6 +72,23 @@ def _quintic_accel(v0: float, a0: float, xT: float, vT: float, aT: float, T: flo
     return float(((20.0 * c0 * t + 12.0 * c1) * t + 6.0 * c2) * t + 2.0 * (0.5 * a0))
 
 
+@dataclass(frozen=True)
+class MinJerkOptions(Options):
+    """Options of :class:`MinJerkController`.
+
+    Attributes
+    ----------
+    regulation_time : float
+        Reaching time of the regulation quintic when no approach is engaged [s].
+    max_time : float
+        Upper bound on the reaching time tf = p L / dv [s].
+    """
+
+    regulation_time: float = option(4.0, lo=0.0, hi=1e4, lo_open=True,
+                                    doc="reaching time of the regulation quintic outside an approach [s]")
+    max_time: float = option(120.0, lo=0.0, hi=1e6, lo_open=True, doc="upper bound on the reaching time [s]")
+
+
 class MinJerkController(Controller):
     """The closed-form minimum-jerk driver model as a controller.
 
@@ -81,11 +100,13 @@ class MinJerkController(Controller):
     """
 
     name = "minjerk"
+    Options = MinJerkOptions
 
     def __init__(self, config: ControllerConfig) -> None:
         super().__init__(config)
-        self.t_reg = float(config.options.get("regulation_time", 4.0))
-        self.t_max = float(config.options.get("max_time", 120.0))
+        self.options = MinJerkOptions.from_mapping(config.options, owner=self.name)
+        self.t_reg = self.options.regulation_time
+        self.t_max = self.options.max_time
         self.failures = 0
         self.fallbacks = 0
         self.clipped = 0
