@@ -1,0 +1,68 @@
+"""The refactoring guard: every shipped scenario with every controller against the recorded runs.
+
+``tests/data/regression_10s.npz`` holds the first 10 s of each of the 57 runs of
+:func:`mpc_acc.tools.regression.run_all`, recorded on the code before the
+architecture move of issue 11 (regenerate it only for an intended change of
+behaviour, and say why in the commit)::
+
+    python scripts/regression.py --duration 10 --out tests/data/regression_10s.npz
+
+With the same numpy, SciPy, OSQP and CasADi as the recording, every array must
+be bit-identical and every solve-path count equal. With other versions the last
+bits of LAPACK, OSQP and IPOPT may differ; the arrays must then agree to 1e-6
+(the solvers' own tolerances are 1e-7 and tighter) and no collision may appear
+or vanish.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from mpc_acc.tools.regression import ARRAYS, compare_runs, run_all
+
+BASELINE = Path(__file__).parent / "data" / "regression_10s.npz"
+
+
+@pytest.fixture(scope="module")
+def runs():
+    with np.load(BASELINE) as f:
+        old = {k: f[k] for k in f.files if k != "__meta__"}
+        old_meta = json.loads(str(f["__meta__"]))
+    new, new_meta = run_all(duration=10.0)
+    return old, old_meta, new, new_meta
+
+
+def test_same_runs(runs):
+    _, old_meta, _, new_meta = runs
+    assert sorted(old_meta["runs"]) == sorted(new_meta["runs"])
+
+
+def test_bit_identical_or_within_solver_tolerance(runs):
+    old, old_meta, new, new_meta = runs
+    rep = compare_runs(old, old_meta, new, new_meta)
+    if old_meta["versions"] == new_meta["versions"]:
+        assert rep.ok, "\n".join(rep.lines)
+    else:  # pragma: no cover - only on another set of library versions
+        worst = max(rep.max_diff.values())
+        assert worst < 1e-6, "\n".join(rep.lines)
+        for key, m in old_meta["runs"].items():
+            assert m["collision"] == new_meta["runs"][key]["collision"], key
+
+
+def test_the_comparison_can_fail(runs):
+    """A one-ulp change of one array and one changed count are both reported."""
+    old, old_meta, _, _ = runs
+    key = next(iter(old_meta["runs"]))
+    changed = dict(old)
+    arr = changed[f"{key}|gap"].copy()
+    arr[-1] = np.nextafter(arr[-1], np.inf)
+    changed[f"{key}|gap"] = arr
+    meta = json.loads(json.dumps(old_meta))
+    meta["runs"][key]["fallbacks"] = (meta["runs"][key]["fallbacks"] or 0) + 1
+    rep = compare_runs(old, old_meta, changed, meta)
+    assert not rep.ok and rep.identical == rep.total - 1 and rep.status_equal == rep.total - 1
+    assert set(ARRAYS) >= {"gap", "v", "a", "jerk_cmd"}
