@@ -25,11 +25,11 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from problems import APPROACHES, PAPER, PAPER_TF, controller_config, observation
 
 from mpc_acc import CollocationSettings, solve_closed_form, solve_collocation
 from mpc_acc.controllers.mpc_nlp.controller import MpcNlpController
 from mpc_acc.controllers.mpc_qp.controller import MpcQpController
+from problems import APPROACHES, PAPER, PAPER_TF, controller_config, observation
 
 
 def test_paper_reaching_time():
