@@ -37,14 +37,15 @@ from dataclasses import dataclass
 from typing import Any
 
 from mpc_acc.controllers.base import Command, Controller, Observation
-from mpc_acc.controllers.common.commands import FALLBACK_DECEL, brake_jerk
+from mpc_acc.controllers.common.commands import FALLBACK_DECEL, FALLBACK_JERK, brake_jerk
+from mpc_acc.controllers.options import Options, option
 from mpc_acc.limits import LimitProfile
 
 __all__ = ["SafetyShield", "ShieldConfig", "brake_jerk", "braking_margin"]
 
 
 @dataclass(frozen=True)
-class ShieldConfig:
+class ShieldConfig(Options):
     """Settings of the shield (SI units).
 
     Attributes
@@ -69,13 +70,13 @@ class ShieldConfig:
         a jump [m].
     """
 
-    s_min: float = 2.0
-    leader_decel: float | None = None
-    a_emergency: float = -9.0
-    j_emergency: float = 30.0
-    brake_tol: float = 0.5
-    hold_s: float = 3.0
-    jump_tol: float = 2.0
+    s_min: float = option(2.0, lo=0.0, hi=100.0, doc="smallest gap the certificate keeps [m]")
+    leader_decel: float | None = option(None, doc="hardest leader deceleration assumed [m/s^2] (default -a_min)")
+    a_emergency: float = option(-9.0, lo=-15.0, hi=0.0, hi_open=True, doc="emergency deceleration [m/s^2]")
+    j_emergency: float = option(30.0, lo=0.0, hi=1000.0, lo_open=True, doc="emergency jerk limit [m/s^3]")
+    brake_tol: float = option(0.5, lo=0.0, hi=100.0, doc="braking-law shortfall before emergency [m]")
+    hold_s: float = option(3.0, lo=0.0, hi=60.0, doc="how long a vanished or jumping track is still assumed [s]")
+    jump_tol: float = option(2.0, lo=0.0, hi=1000.0, doc="gap jump over the track's prediction that counts as one [m]")
 
 
 def _quadratic_roots(c2: float, c1: float, c0: float) -> list[float]:
@@ -267,7 +268,7 @@ class SafetyShield(Controller):
             self.nan_commands += 1
             lim = self.config.limits
             j_lim = lim.jerk_limit_at(obs.v)
-            j_lim = j_lim if math.isfinite(j_lim) else 2.5
+            j_lim = j_lim if math.isfinite(j_lim) else FALLBACK_JERK
             a_tgt = lim.a_min if math.isfinite(lim.a_min) else FALLBACK_DECEL
             cmd = Command(jerk=brake_jerk(obs.a, a_tgt, j_lim, self.config.dt), mode="fallback", solver_ok=False,
                           fallback=True, info=dict(cmd.info))
