@@ -9,6 +9,7 @@ check against do-mpc failed (the report is still written).
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 import time
 from collections.abc import Sequence
@@ -306,6 +307,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     except MpcAccError as exc:
         print(f"mpc-acc: {exc}", file=sys.stderr)
         return EXIT_SOLVER
+    except BrokenPipeError:
+        # The reader went away (``mpc-acc list | head``): not an error of ours, and no traceback
+        # when Python flushes stdout at exit.
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return EXIT_OK
     except KeyboardInterrupt:
         print("mpc-acc: interrupted; output files are either the previous ones or complete", file=sys.stderr)
         return 130
