@@ -5,6 +5,7 @@ from __future__ import annotations
 import csv
 import dataclasses
 import math
+from importlib.resources import files
 from pathlib import Path
 
 import numpy as np
@@ -12,7 +13,6 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from mpc_acc.closedloop import leaders as leaders_mod
 from mpc_acc.closedloop.leaders import (
     BrakingLeader,
     ConstantSpeedLeader,
@@ -25,9 +25,10 @@ from mpc_acc.closedloop.leaders import (
     load_trace,
     trace_names,
 )
+from mpc_acc.closedloop.leaders.traces import rate_limit
 from mpc_acc.errors import InputError, ProblemError
 
-DATA = Path(leaders_mod.__file__).parents[1] / "data" / "drive_cycles"
+DATA = files("mpc_acc.data").joinpath("drive_cycles")
 
 
 def _fine_integral(leader: Leader, t_end: float, n: int = 20001) -> tuple[np.ndarray, np.ndarray]:
@@ -231,7 +232,7 @@ def test_leaders_are_frozen():
 
 
 def _raw_last_time(fname: str, col: int) -> float:
-    with open(DATA / fname, encoding="utf-8-sig", newline="") as fh:
+    with DATA.joinpath(fname).open(encoding="utf-8-sig", newline="") as fh:
         rows = list(csv.reader(fh))
     return float(rows[-1][col])
 
@@ -296,7 +297,7 @@ def test_cmap_reports_gaps_and_is_bounded():
     assert np.all(np.abs(np.diff(tr.v)) / 0.1 <= 9.0)
     assert np.all(np.diff(tr.v) / 0.1 <= 4.0)
     # mph to m/s: the README's max speed is stored in mph
-    with open(DATA / "cmap_4115766_1_2007-03-28.csv", newline="") as fh:
+    with DATA.joinpath("cmap_4115766_1_2007-03-28.csv").open(newline="") as fh:
         mph = max(float(r["speed_mph"]) for r in csv.DictReader(fh))
     assert tr.v.max() == pytest.approx(mph * 0.44704, rel=1e-9)
 
@@ -426,7 +427,7 @@ def _rate_limit_reference(v, up, down):
 def test_rate_limit_bounds_and_minimality(vals):
     v = np.array(vals)
     dt, a_max, d_max = 0.1, 4.0, 9.0
-    out = leaders_mod._rate_limit(v, dt, a_max, d_max)
+    out = rate_limit(v, dt, a_max, d_max)
     acc = np.diff(out) / dt
     assert np.all(acc <= a_max) and np.all(acc >= -d_max)
     assert np.all(out >= 0.0) and np.all(out <= v + 1e-12)
