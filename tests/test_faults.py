@@ -1,49 +1,22 @@
-"""Faults through the controller interface, for both MPC laws: every fault is handled, counted,
-and the run goes on with finite commands."""
+"""Faults in closed loop, for both MPC laws: sensor faults (injected by the sensor) and solver faults;
+every fault is handled, counted, and the run goes on with finite commands."""
 
 from __future__ import annotations
 
-import math
 from dataclasses import replace
 
 import numpy as np
 import pytest
 
+from mpc_acc.closedloop.faults import ScheduledFaults
 from mpc_acc.closedloop.leaders import ConstantSpeedLeader, PiecewiseAccelLeader
 from mpc_acc.closedloop.scenario import Scenario
 from mpc_acc.closedloop.simulation import simulate
-from mpc_acc.controllers import ControllerConfig, Observation, make_controller
-from mpc_acc.controllers.base import Command, Controller
+from mpc_acc.controllers import ControllerConfig, make_controller
 from mpc_acc.limits import PROFILES
 
 JIS = PROFILES["jis-d0801"]
 MPCS = ["mpc-qp", "mpc-nlp"]
-
-
-class Scripted(Controller):
-    """Corrupt the observation by a schedule: {step: kind} with kinds nan, dropout, nan_state."""
-
-    def __init__(self, inner: Controller, schedule: dict[int, str]) -> None:
-        super().__init__(inner.config)
-        self.inner, self.schedule, self.k = inner, schedule, 0
-        self.name = inner.name
-
-    def __getattr__(self, item):
-        return getattr(self.__dict__["inner"], item)
-
-    def reset(self, obs: Observation) -> None:
-        self.inner.reset(obs)
-
-    def step(self, obs: Observation) -> Command:
-        kind = self.schedule.get(self.k)
-        self.k += 1
-        if kind == "nan":
-            obs = replace(obs, gap=math.nan, v_l=math.nan, a_l=math.nan)
-        elif kind == "dropout":
-            obs = replace(obs, gap=math.inf)
-        elif kind == "nan_state":
-            obs = replace(obs, a=math.nan)
-        return self.inner.step(obs)
 
 
 def _scenario(name, v0=20.0, gap0=30.0, leader=None, duration=20.0):
@@ -60,9 +33,9 @@ def _finite(r):
 @pytest.mark.parametrize("kind", ["nan", "dropout"])
 def test_sensor_faults_are_held_and_counted(name, kind):
     sc = _scenario(name)
-    ctrl = Scripted(make_controller(name, sc.config), {k: kind for k in range(50, 58)})
-    r = simulate(sc, ctrl)
+    r = simulate(sc, make_controller(name, sc.config), faults=ScheduledFaults({k: kind for k in range(50, 58)}))
     assert not r.collision and _finite(r) and r.t.size == 200
+    assert r.solver["sensor_faults"] == {kind: 8}
     if kind == "nan":
         assert r.solver["leader_held_steps"] + r.solver["leader_lost_steps"] >= 5
     assert r.metrics["limit_violations"]["commanded_jerk"] == 0
@@ -71,7 +44,7 @@ def test_sensor_faults_are_held_and_counted(name, kind):
 @pytest.mark.parametrize("name", MPCS)
 def test_nan_follower_state_does_not_crash(name):
     sc = _scenario(name)
-    r = simulate(sc, Scripted(make_controller(name, sc.config), {30: "nan_state", 31: "nan_state"}))
+    r = simulate(sc, make_controller(name, sc.config), faults=ScheduledFaults({30: "nan_state", 31: "nan_state"}))
     assert _finite(r) and not r.collision
 
 

@@ -11,6 +11,7 @@ from hypothesis import strategies as st
 from scipy.integrate import solve_ivp
 
 from mpc_acc.closedloop.plant import Follower, FollowerState, collision
+from mpc_acc.controllers.base import Command
 from mpc_acc.errors import InputError, ParameterError, ProblemError
 
 
@@ -285,3 +286,49 @@ def test_reset():
     assert f.state == FollowerState(1.0, 2.0, 0.5)
     assert f.commanded_accel == 0.5
     assert np.isclose(f.tau, 0.5)
+
+
+# ---------------------------------------------------------------- apply(cmd, dt)
+
+
+@settings(derandomize=True, max_examples=100, deadline=None)
+@given(
+    v0=st.floats(0.0, 40.0),
+    a0=st.floats(-8.0, 4.0),
+    tau=st.sampled_from([0.0, 0.3]),
+    commands=st.lists(
+        st.tuples(st.booleans(), st.floats(-10.0, 10.0), st.floats(0.01, 1.0)), min_size=1, max_size=12
+    ),
+)
+def test_apply_is_step_jerk_or_step_accel(v0, a0, tau, commands):
+    # One entry point for both kinds of command: the same states, bit for bit, and the same
+    # commanded acceleration (the lag's memory) as the two methods it dispatches to.
+    by_apply = Follower(FollowerState(0.0, v0, a0), tau=tau)
+    by_step = Follower(FollowerState(0.0, v0, a0), tau=tau)
+    for is_jerk, value, dt in commands:
+        cmd = Command(jerk=value) if is_jerk else Command(accel=value)
+        got = by_apply.apply(cmd, dt)
+        want = by_step.step_jerk(value, dt) if is_jerk else by_step.step_accel(value, dt)
+        assert got == want and by_apply.state is got
+        assert by_apply.commanded_accel == by_step.commanded_accel
+
+
+def test_apply_takes_the_command_kind_not_the_value():
+    # The same number as a jerk and as an acceleration moves the plant differently.
+    f_j, f_a = Follower(FollowerState(0.0, 10.0, 0.0)), Follower(FollowerState(0.0, 10.0, 0.0))
+    f_j.apply(Command(jerk=1.0), 1.0)
+    f_a.apply(Command(accel=1.0), 1.0)
+    assert f_j.state.a == pytest.approx(1.0) and f_j.state.v == pytest.approx(10.5)
+    assert f_a.state.a == pytest.approx(1.0) and f_a.state.v == pytest.approx(11.0)
+
+
+def test_apply_refuses_a_command_without_jerk_or_accel():
+    class Empty:
+        jerk = None
+        accel = None
+
+    with pytest.raises(ParameterError, match="neither a jerk nor an acceleration"):
+        Follower().apply(Empty(), 0.1)  # type: ignore[arg-type]
+    with pytest.raises(ProblemError, match=r"follower\.jerk"):
+        Follower().apply(Command(jerk=math.nan), 0.1)
+

@@ -1,15 +1,23 @@
-"""Safety and comfort metrics of a closed-loop run, and solver statistics."""
+"""Safety and comfort metrics of a closed-loop run, and solver statistics.
+
+Both take the run's arrays (not a :class:`~mpc_acc.closedloop.result.SimResult`):
+the simulation computes them before it builds its result, and this module
+depends on neither.
+"""
 
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
+import numpy.typing as npt
 
 if TYPE_CHECKING:
-    from mpc_acc.closedloop.simulation import SimResult
-    from mpc_acc.controllers import Controller
+    from mpc_acc.limits import LimitProfile
+
+FloatArray = npt.NDArray[np.float64]
 
 __all__ = ["MIN_SPEED_TIME_GAP", "SETTLE_GAP_TOL", "SETTLE_SPEED_TOL", "compute_metrics", "solver_stats"]
 
@@ -19,9 +27,45 @@ MIN_SPEED_TIME_GAP = 1.0  # [m/s] the time gap gap / v is measured only above th
 LIMIT_TOL = 1e-6  # numerical slack when counting limit violations
 
 
-def compute_metrics(res: SimResult) -> dict[str, Any]:
+def compute_metrics(
+    *,
+    t: FloatArray,
+    v: FloatArray,
+    a: FloatArray,
+    gap: FloatArray,
+    v_l: FloatArray,
+    jerk_cmd: FloatArray,
+    accel_cmd: FloatArray,
+    target_gap: FloatArray,
+    collision: bool,
+    limits: LimitProfile,
+    dt: float,
+) -> dict[str, Any]:
     """Metrics of a run (see the keys below); every value is finite or ``None``.
 
+    Parameters
+    ----------
+    t, v, a, gap, v_l : ndarray
+        Time [s], follower speed [m/s] and acceleration [m/s^2], gap [m] and
+        leader speed [m/s] at each step (the :class:`SimResult` arrays).
+    jerk_cmd, accel_cmd : ndarray
+        Commanded jerk [m/s^3] (NaN for acceleration commands) and acceleration [m/s^2].
+    target_gap : ndarray
+        The proper headway S of Eq. 12 at each step [m].
+    collision : bool
+        Whether the run ended in a collision.
+    limits : LimitProfile
+        The limits the run is judged against.
+    dt : float
+        Control step [s].
+
+    Returns
+    -------
+    dict
+        The metrics below.
+
+    Notes
+    -----
     Keys: ``collisions``, ``min_gap``, ``min_time_gap`` (above 1 m/s),
     ``min_time_gap_settled`` (from the first step at which the time gap meets
     the profile, ``t_time_gap_established``, on), ``time_gap_deficit_s`` and
@@ -33,18 +77,17 @@ def compute_metrics(res: SimResult) -> dict[str, Any]:
     breaks a limit, by kind), ``final_gap``, ``final_rel_speed``,
     ``time_to_settle``.
     """
-    lim = res.scenario.limits
-    dt = res.scenario.dt
-    out: dict[str, Any] = {"collisions": int(res.collision)}
-    if res.t.size == 0:
+    lim = limits
+    out: dict[str, Any] = {"collisions": int(collision)}
+    if t.size == 0:
         return {**out, "min_gap": 0.0}
-    v, a, gap, vl = res.v, res.a, res.gap, res.v_l
+    vl = v_l
     moving = v > MIN_SPEED_TIME_GAP
     time_gap = np.where(moving, gap / np.maximum(v, 1e-9), np.inf)
     closing = v - vl > 1e-6
     ttc = np.where(closing, gap / np.maximum(v - vl, 1e-9), np.inf)
     jerk = np.diff(a) / dt if a.size > 1 else np.zeros(1)
-    target = res.target_gap()
+    target = target_gap
     ok = (np.abs(gap - target) <= SETTLE_GAP_TOL + 0.05 * np.abs(target)) & (np.abs(v - vl) <= SETTLE_SPEED_TOL)
     # Settled for good: from the first step after which every step is within tolerance.
     bad = np.nonzero(~ok)[0]
@@ -61,10 +104,10 @@ def compute_metrics(res: SimResult) -> dict[str, Any]:
         run = run + 1 if flag else 0
         longest = max(longest, run)
     jl_v = lim.jerk_limit(v)
-    cmd_j = np.nan_to_num(res.jerk_cmd, nan=0.0)
+    cmd_j = np.nan_to_num(jerk_cmd, nan=0.0)
     viol = {
         "commanded_accel": int(
-            np.sum((res.accel_cmd > lim.a_max + LIMIT_TOL) | (res.accel_cmd < lim.a_min - LIMIT_TOL))
+            np.sum((accel_cmd > lim.a_max + LIMIT_TOL) | (accel_cmd < lim.a_min - LIMIT_TOL))
         ),
         "commanded_jerk": int(np.sum(np.abs(cmd_j) > jl_v + LIMIT_TOL)),
         "realised_accel": int(np.sum((a > lim.a_max + LIMIT_TOL) | (a < lim.a_min - LIMIT_TOL))),
@@ -82,7 +125,7 @@ def compute_metrics(res: SimResult) -> dict[str, Any]:
         min_time_gap_settled=fin(float(np.min(time_gap[first_idx:]))) if first_idx < ok.size else None,
         time_gap_deficit_s=float(np.sum(short) * dt),
         longest_time_gap_deficit_s=float(longest * dt),
-        t_time_gap_established=float(res.t[first_idx]) if first_idx < ok.size else None,
+        t_time_gap_established=float(t[first_idx]) if first_idx < ok.size else None,
         min_ttc=fin(float(np.min(ttc))),
         min_accel=float(np.min(a)),
         max_accel=float(np.max(a)),
@@ -91,14 +134,32 @@ def compute_metrics(res: SimResult) -> dict[str, Any]:
         limit_violations=viol,
         final_gap=float(gap[-1]),
         final_rel_speed=float(v[-1] - vl[-1]),
-        time_to_settle=float(res.t[settle_idx]) if settled else None,
+        time_to_settle=float(t[settle_idx]) if settled else None,
     )
     return out
 
 
-def solver_stats(res: SimResult, ctrl: Controller) -> dict[str, Any]:
-    """Steps, failures, fallbacks and step-time statistics of a run."""
-    st = res.step_time
+def solver_stats(step_time: FloatArray, modes: Sequence[str], ctrl: object) -> dict[str, Any]:
+    """Steps, failures, fallbacks and step-time statistics of a run.
+
+    Parameters
+    ----------
+    step_time : ndarray
+        Wall time of each controller step [s].
+    modes : sequence of str
+        The controller's mode at each step.
+    ctrl : Controller
+        The controller after the run; its counters (``failures``, ``fallbacks``,
+        ``clipped``, ``overrides``, ``emergencies``, ``bad_observations``,
+        ``held_steps``) are read when it has them, else count 0.
+
+    Returns
+    -------
+    dict
+        ``steps``, the counters, ``median_step_s``, ``p95_step_s``,
+        ``max_step_s`` [s] and ``modes`` (steps per mode).
+    """
+    st = step_time
     return {
         "steps": int(st.size),
         "failures": int(getattr(ctrl, "failures", 0)),
@@ -111,5 +172,5 @@ def solver_stats(res: SimResult, ctrl: Controller) -> dict[str, Any]:
         "median_step_s": float(np.median(st)) if st.size else 0.0,
         "p95_step_s": float(np.percentile(st, 95)) if st.size else 0.0,
         "max_step_s": float(np.max(st)) if st.size else 0.0,
-        "modes": {m: res.modes.count(m) for m in sorted(set(res.modes))},
+        "modes": {m: modes.count(m) for m in sorted(set(modes))},
     }

@@ -5,7 +5,9 @@ The follower obeys the kinematic chain of the paper,
 .. math:: \dot x = v, \quad \dot v = a, \quad \dot a = j,
 
 driven either by a jerk ``j`` (the MPC's input) or by an acceleration command
-(for car-following models such as IDM that command acceleration).  An optional
+(for car-following models such as IDM that command acceleration):
+:meth:`Follower.apply` takes a controller's :class:`~mpc_acc.controllers.base.Command`
+of either kind.  An optional
 first-order actuator lag with time constant ``tau`` makes the realised
 acceleration follow the commanded one, :math:`\dot a = (a_{cmd} - a)/\tau`.
 
@@ -29,10 +31,14 @@ import itertools
 import math
 from collections.abc import Callable
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 from scipy.optimize import brentq
 
 from mpc_acc.errors import ParameterError, ProblemError
+
+if TYPE_CHECKING:
+    from mpc_acc.controllers.base import Command
 
 __all__ = ["Follower", "FollowerState", "collision"]
 
@@ -246,6 +252,34 @@ class Follower:
             self._a_cmd = state.a
         else:
             self._a_cmd = _finite("follower.commanded_accel", commanded_accel, "finite m/s^2")
+
+    def apply(self, cmd: Command, dt: float) -> FollowerState:
+        """Advance by ``dt`` with a controller's command, jerk or acceleration.
+
+        Parameters
+        ----------
+        cmd : Command
+            A jerk command is held over the step (:meth:`step_jerk`), an
+            acceleration command is held as the commanded acceleration
+            (:meth:`step_accel`).
+        dt : float
+            Step length, s, ``> 0``.
+
+        Returns
+        -------
+        FollowerState
+            The new state (also stored in :attr:`state`).
+
+        Raises
+        ------
+        ParameterError
+            If the command carries neither a jerk nor an acceleration.
+        """
+        if cmd.jerk is not None:
+            return self.step_jerk(cmd.jerk, dt)
+        if cmd.accel is None:  # Command refuses this; an object that only looks like one may not
+            raise ParameterError("the command has neither a jerk nor an acceleration")
+        return self.step_accel(float(cmd.accel), dt)
 
     def step(self, command: float, dt: float) -> FollowerState:
         """Advance by ``dt`` with a jerk command (alias of :meth:`step_jerk`)."""

@@ -10,23 +10,24 @@ back above the profile's after a bounded recovery.
 
 from __future__ import annotations
 
-import math
 import time
 from collections.abc import Sequence
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 
+from mpc_acc.closedloop.faults import RandomFaults
 from mpc_acc.closedloop.leaders import PiecewiseAccelLeader
+from mpc_acc.closedloop.result import SimResult
 from mpc_acc.closedloop.scenario import Scenario
-from mpc_acc.closedloop.simulation import SimResult, simulate
-from mpc_acc.controllers import ControllerConfig, Observation, make_controller
-from mpc_acc.controllers.base import Command, Controller
+from mpc_acc.closedloop.simulation import simulate
+from mpc_acc.controllers import ControllerConfig, make_controller
+from mpc_acc.controllers.base import Controller
 from mpc_acc.controllers.safety import ShieldConfig, braking_margin
 from mpc_acc.limits import PROFILES, LimitProfile
 
-__all__ = ["RECOVERY_BOUND_S", "FaultyObservations", "check_run", "random_case", "stress"]
+__all__ = ["RECOVERY_BOUND_S", "check_run", "random_case", "stress"]
 
 RECOVERY_BOUND_S = 15.0  # [s] longest stretch below the time gap allowed after it was established
 
@@ -74,53 +75,6 @@ def check_run(res: SimResult, ctrl: Controller | None = None) -> dict[str, Any]:
     }
 
 
-class FaultyObservations(Controller):
-    """Feed a controller corrupted observations: NaN bursts, sensor dropouts, leader jumps.
-
-    Parameters
-    ----------
-    inner : Controller
-        The controller under test.
-    rng : numpy.random.Generator
-        Source of the faults.
-    rate : float
-        Probability per step that a fault starts.
-    """
-
-    def __init__(self, inner: Controller, rng: np.random.Generator, rate: float = 0.02) -> None:
-        super().__init__(inner.config)
-        self.inner, self.rng, self.rate = inner, rng, rate
-        self.name = inner.name
-        self._left = 0
-        self._kind = ""
-        self.injected = 0
-
-    def __getattr__(self, item: str) -> Any:  # counters of the inner controller
-        return getattr(self.__dict__["inner"], item)
-
-    def reset(self, obs: Observation) -> None:
-        """Reset the inner controller."""
-        self.inner.reset(obs)
-
-    def step(self, obs: Observation) -> Command:
-        """Pass a possibly corrupted observation on."""
-        if self._left == 0 and self.rng.random() < self.rate:
-            self._kind = str(self.rng.choice(["nan", "dropout", "jump", "nan_state"]))
-            self._left = int(self.rng.integers(1, 20))
-            self.injected += 1
-        if self._left > 0:
-            self._left -= 1
-            if self._kind == "nan":
-                obs = replace(obs, gap=math.nan, v_l=math.nan, a_l=math.nan)
-            elif self._kind == "dropout":
-                obs = replace(obs, gap=math.inf)
-            elif self._kind == "jump":
-                obs = replace(obs, gap=obs.gap * float(self.rng.uniform(0.5, 3.0)))
-            else:
-                obs = replace(obs, a=math.nan)
-        return self.inner.step(obs)
-
-
 @dataclass
 class _Tally:
     cases: int = 0
@@ -157,9 +111,9 @@ def _one(args: tuple[str, int, float, bool]) -> dict[str, Any]:
     sc = random_case(rng, PROFILES["jis-d0801"], duration=duration, controller=name)
     try:
         ctrl = _controller(name, sc.config)
-        if faults:
-            ctrl = FaultyObservations(ctrl, rng)
-        res = simulate(sc, ctrl)
+        # the sensor corrupts what the controller sees (NaN bursts, dropouts, gap jumps, a NaN own
+        # state), drawing from the case's generator after the case itself
+        res = simulate(sc, ctrl, faults=RandomFaults(rng) if faults else None)
         out = check_run(res, ctrl)
         if faults:  # faults are outside the envelope: count, do not judge, collisions and emergencies
             out = {"nan": out["nan"], "failures": out["failures"], "fallbacks": out["fallbacks"],

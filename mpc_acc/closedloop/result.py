@@ -1,0 +1,133 @@
+"""The result of a closed-loop run: :class:`SimResult`, its arrays, metrics and solver statistics."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+import numpy.typing as npt
+
+from mpc_acc.closedloop.scenario import Scenario
+from mpc_acc.controllers.base import ControllerConfig
+
+__all__ = ["SimResult", "proper_headway"]
+
+FloatArray = npt.NDArray[np.float64]
+
+
+def proper_headway(config: ControllerConfig, v: FloatArray, v_l: FloatArray) -> FloatArray:
+    """The proper headway S of Eq. 12 for arrays of speeds [m].
+
+    Parameters
+    ----------
+    config : ControllerConfig
+        Supplies ``P`` [m], ``tau_d`` [s], ``d`` and ``d_l`` [m/s^2].
+    v, v_l : ndarray
+        Follower and leader speeds [m/s].
+
+    Returns
+    -------
+    ndarray
+        ``P + tau_d v + v^2 / (2 d) - v_l^2 / (2 d_l)``.
+    """
+    c = config
+    return c.P + c.tau_d * v + v**2 / (2 * c.d) - v_l**2 / (2 * c.d_l)
+
+
+@dataclass(frozen=True)
+class SimResult:
+    """A closed-loop run, sampled at every control step.
+
+    Built once, at the end of :func:`~mpc_acc.closedloop.simulation.simulate`,
+    with its metrics and solver statistics.
+
+    Attributes
+    ----------
+    scenario : Scenario
+        What was run.
+    controller : str
+        Controller name.
+    t, x, v, a : ndarray
+        Time [s] and follower position, speed, acceleration at each step start.
+    gap, x_l, v_l, a_l : ndarray
+        Headway [m] and leader position, speed, acceleration.
+    jerk_cmd : ndarray
+        Commanded jerk over each step [m/s^3] (``nan`` for acceleration commands).
+    accel_cmd : ndarray
+        Commanded acceleration: for jerk commands, the acceleration the command
+        reaches at the end of the step [m/s^2].
+    step_time : ndarray
+        Wall time of each controller step [s].
+    modes : tuple of str
+        Controller mode at each step.
+    collision : bool
+        Whether the gap reached zero (the run stops there).
+    collision_time : float or None
+        When it did [s].
+    metrics : dict
+        Safety and comfort metrics (:func:`mpc_acc.closedloop.metrics.compute_metrics`).
+    solver : dict
+        Solver statistics (:func:`~mpc_acc.closedloop.metrics.solver_stats`), the held/lost
+        leader steps, and ``statuses``: how many steps reported each solver
+        status (for mpc-qp the path that answered: ``"solved (closed form)"``,
+        ``"solved (parametric KKT)"``, ``"solved (banded KKT)"``,
+        ``"solved (cached KKT)"``, ``"solved"`` for OSQP); with sensor faults,
+        ``sensor_faults``: the corrupted steps by kind.
+    notes : tuple of str
+        What the loader repaired, collisions, and similar remarks.
+    """
+
+    scenario: Scenario
+    controller: str
+    t: FloatArray
+    x: FloatArray
+    v: FloatArray
+    a: FloatArray
+    gap: FloatArray
+    x_l: FloatArray
+    v_l: FloatArray
+    a_l: FloatArray
+    jerk_cmd: FloatArray
+    accel_cmd: FloatArray
+    step_time: FloatArray
+    modes: tuple[str, ...]
+    collision: bool
+    collision_time: float | None
+    metrics: dict[str, Any] = field(default_factory=dict)
+    solver: dict[str, Any] = field(default_factory=dict)
+    notes: tuple[str, ...] = ()
+
+    def target_gap(self) -> FloatArray:
+        """The proper headway S of Eq. 12 at each step [m]."""
+        return proper_headway(self.scenario.config, self.v, self.v_l)
+
+    def columns(self) -> dict[str, FloatArray]:
+        """Named columns for CSV output."""
+        return {
+            "t_s": self.t, "x_m": self.x, "v_mps": self.v, "a_mps2": self.a, "gap_m": self.gap,
+            "target_gap_m": self.target_gap(), "x_leader_m": self.x_l, "v_leader_mps": self.v_l,
+            "a_leader_mps2": self.a_l, "jerk_cmd_mps3": np.nan_to_num(self.jerk_cmd),
+            "accel_cmd_mps2": self.accel_cmd, "step_time_s": self.step_time,
+        }
+
+    def to_dict(self) -> dict[str, Any]:
+        """The run's summary as plain JSON types (the object of ``mpc-acc simulate --json``).
+
+        Returns
+        -------
+        dict
+            ``scenario``, ``controller``, ``steps``, ``dt`` [s], ``duration`` [s],
+            ``collision``, ``collision_time`` [s], ``metrics``, ``solver``, ``notes``
+            (not the arrays: :meth:`columns` has those).
+        """
+        return {
+            "scenario": self.scenario.name, "controller": self.controller, "steps": int(self.t.size),
+            "dt": self.scenario.dt, "duration": float(self.t[-1] + self.scenario.dt) if self.t.size else 0.0,
+            "collision": self.collision, "collision_time": self.collision_time,
+            "metrics": self.metrics, "solver": self.solver, "notes": list(self.notes),
+        }
+
+    def summary(self) -> dict[str, Any]:
+        """Alias of :meth:`to_dict` (the CLI's name)."""
+        return self.to_dict()
