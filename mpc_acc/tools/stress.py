@@ -6,6 +6,10 @@ acceleration stays in ``[-D_l, 2]`` m/s^2 with ``D_l = -a_min``, speeds
 The claim checked on every step: no collision, commanded acceleration and
 jerk within the profile, speed >= 0, no NaN, no emergency, and the time gap
 back above the profile's after a bounded recovery.
+
+With ``faults=True`` the sensor corrupts what the controller sees
+(:class:`mpc_acc.closedloop.faults.RandomFaults`: NaN bursts, dropouts, gap
+jumps, a NaN own acceleration); those runs are counted, not judged.
 """
 
 from __future__ import annotations

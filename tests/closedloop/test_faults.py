@@ -126,3 +126,14 @@ def test_nlp_solver_faults_in_closed_loop(monkeypatch, status):
     r = simulate(sc, ctrl)
     assert _finite(r) and not r.collision
     assert r.solver["failures"] > 0 and r.solver["fallbacks"] > 0
+
+
+def test_stress_runs_inject_faults_through_the_sensor():
+    # The stress tool's faulty cases go through the sensor's RandomFaults: the runs complete
+    # (no crash), are tallied, and a seed gives the same tally twice.
+    from mpc_acc.tools.stress import stress
+
+    once = stress(["gm"], cases=3, duration=8.0, faults=True)["gm"]
+    assert once["cases"] == 3 and once["crashes"] == 0 and once["nan"] == 0
+    again = stress(["gm"], cases=3, duration=8.0, faults=True)["gm"]
+    assert {k: v for k, v in once.items() if k != "seconds"} == {k: v for k, v in again.items() if k != "seconds"}

@@ -53,8 +53,8 @@ def test_minjerk_is_defined_where_the_law_is_not():
     assert cmd.mode == "cruise" and np.isfinite(cmd.jerk)
 
 
-def test_cruise_reaches_set_speed_smoothly():
-    sc = load_scenario("problems/closed_loop_approach.toml",
+def test_cruise_reaches_set_speed_smoothly(problems_dir):
+    sc = load_scenario(problems_dir / "closed_loop_approach.toml",
                        ["controller.name=minjerk", "leader.gap=5000", "controller.v_set=25", "simulation.duration=60"])
     r = simulate(sc)
     assert r.v[-1] == pytest.approx(25.0, abs=0.05)
