@@ -1,4 +1,4 @@
-"""Benchmark the controllers' per-step cost against do-mpc; see mpc_acc/bench.py.
+"""Benchmark the controllers' per-step cost against do-mpc; see mpc_acc/tools/bench.
 
     python scripts/bench.py [--short] [--out DIR] [--repeats N]
 
@@ -7,7 +7,7 @@ The same as ``mpc-acc bench``. Exit status 0, 1 if a behaviour check failed, 2 f
 
 from __future__ import annotations
 
-from mpc_acc.tools.bench.runner import main
+from mpc_acc.tools.bench import main
 
 if __name__ == "__main__":
     raise SystemExit(main())

@@ -10,9 +10,9 @@ from pathlib import Path
 
 os.environ.setdefault("MPLBACKEND", "Agg")
 
+from mpc_acc.catalog import shipped_dir
+from mpc_acc.cli import main as cli_main
 from mpc_acc.tools.fuzz import fuzz
-
-ROOT = Path(__file__).resolve().parents[1]
 
 
 def main() -> int:
@@ -20,9 +20,9 @@ def main() -> int:
     ap.add_argument("-n", type=int, default=1000)
     ap.add_argument("--seed", type=int, default=0)
     args = ap.parse_args()
-    files = sorted((ROOT / "problems").glob("*.toml"))
+    files = sorted(shipped_dir().glob("*.toml"))
     with tempfile.TemporaryDirectory() as tmp:
-        res = fuzz(files, args.n, args.seed, Path(tmp))
+        res = fuzz(files, args.n, args.seed, Path(tmp), main=cli_main)
     status = collections.Counter(r.status for r in res)
     bad = [r for r in res if not r.clean]
     print(f"mutations: {len(res)}  exit status counts: {dict(status)}")

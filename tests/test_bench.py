@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import json
+import subprocess
+import sys
 from dataclasses import replace
 
 import numpy as np
@@ -11,11 +13,13 @@ import pytest
 pytest.importorskip("do_mpc")
 
 from mpc_acc import cli
-from mpc_acc.controllers import ControllerConfig, Observation
+from mpc_acc.controllers import ControllerConfig, Observation, controller_names, make_controller
 from mpc_acc.controllers.mpc_qp.controller import MpcQpController
 from mpc_acc.errors import ParameterError
-from mpc_acc.tools.bench.dompc_ref import DoMpcController
-from mpc_acc.tools.bench.runner import BenchSettings, run_bench, write_outputs
+from mpc_acc.tools import bench
+from mpc_acc.tools.bench import BenchSettings, run_bench, write_outputs
+from mpc_acc.tools.bench.cases import bench_scenario
+from mpc_acc.tools.bench.dompc_ref import DoMpcController, mpc_qp_defaults
 
 # A simple following case: 1 m/s faster than a constant-speed leader, 4 m beyond the
 # headway, accelerating slightly. Every constraint stays inactive over the plan.
@@ -141,3 +145,38 @@ def test_leader_stopping_at_the_horizon_end_is_the_same_qp():
     assert cq.solver_ok and cd.solver_ok
     assert abs(cd.jerk - cq.jerk) <= 1e-5
     np.testing.assert_allclose(d.last_plan["a"], q._last_plan.a, atol=1e-5, rtol=0.0)
+
+
+def test_dompc_reference_is_not_a_registered_controller():
+    # It is the benchmark's reference, built by the bench itself, not a controller of the library.
+    assert "do-mpc" not in controller_names()
+    with pytest.raises(ParameterError, match="unknown controller"):
+        make_controller("do-mpc", CFG)
+
+
+def test_dompc_reference_takes_mpc_qps_defaults():
+    d = DoMpcController(CFG)
+    q = DoMpcController(replace(CFG, options=mpc_qp_defaults()))  # the same values, given explicitly
+    d.reset(OBS)
+    q.reset(OBS)
+    assert d.step(OBS).jerk == q.step(OBS).jerk
+    assert mpc_qp_defaults()["leader_accel_time"] == 3.0  # mpc-qp's cap of the accelerating phase
+
+
+def test_package_exports_every_name_lazily():
+    for name in bench.__all__:
+        assert getattr(bench, name) is not None, name
+    with pytest.raises(AttributeError):
+        _ = bench.no_such_name
+    # What the CLI imports to build its parser must not pull in the closed loop, solvers or do-mpc.
+    code = ("import sys; from mpc_acc.tools.bench import add_arguments, run_from_args; "
+            "print(sorted(m for m in ('do_mpc', 'qpsolvers', 'osqp', 'matplotlib', 'mpc_acc.closedloop.simulation', "
+            "'mpc_acc.controllers.mpc_qp.controller') if m in sys.modules))")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
+    assert out.strip() == "[]"
+
+
+def test_scenarios_are_found_from_any_directory(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)  # no problems/ folder here: the shipped files come from the package
+    sc = bench_scenario("leader_brake.toml", 2.0, 7)
+    assert sc.name == "leader_brake" and sc.config.horizon == 7 and sc.duration == 2.0

@@ -2,7 +2,11 @@
 
 Every mutation must end in success (exit 0, or 3 for a solver that reports
 failure) or in a one-line error with exit status 2; a traceback (an exception
-escaping :func:`mpc_acc.cli.main`) or any other status is a failure.
+escaping the entry point) or any other status is a failure.
+
+The entry point is a parameter (``main(argv) -> status``; the scripts pass
+:func:`mpc_acc.cli.main`): the CLI sits above the tools layer and delegates to
+it, so this module does not import it.
 """
 
 from __future__ import annotations
@@ -11,14 +15,15 @@ import contextlib
 import io
 import random
 import tomllib
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from mpc_acc.cli import main
+__all__ = ["EntryPoint", "FuzzOutcome", "Mutation", "fuzz", "mutations", "run_mutation"]
 
-__all__ = ["FuzzOutcome", "Mutation", "fuzz", "mutations", "run_mutation"]
+EntryPoint = Callable[[Sequence[str]], int | None]
+"""A command-line entry point: ``main(argv)`` returns the exit status (``None`` for 0) or raises SystemExit."""
 
 BAD_VALUES: tuple[Any, ...] = (
     "nan", "inf", "-inf", -1, 0, -1e308, 1e308, 1e12, -0.0, 3, '"text"', "true", "[1, 2]", "{ a = 1 }",
@@ -136,8 +141,29 @@ def mutations(files: list[Path], count: int, seed: int = 0) -> Iterator[Mutation
             yield Mutation(f"{i}:noise at {pos}", base, cmd, noisy.encode(), extra)
 
 
-def run_mutation(m: Mutation, workdir: Path, files: dict[str, Path]) -> FuzzOutcome:
-    """Run one mutation through :func:`mpc_acc.cli.main`; never raises."""
+def _cli_main() -> EntryPoint:
+    # Imported here, not at module level: the CLI imports the tools, not the other way round. Only a
+    # caller that passes no entry point (scripts/stress.py today) reaches this.
+    from mpc_acc.cli import main
+
+    return main
+
+
+def run_mutation(m: Mutation, workdir: Path, files: dict[str, Path], main: EntryPoint | None = None) -> FuzzOutcome:
+    """Run one mutation through the entry point ``main``; never raises.
+
+    Parameters
+    ----------
+    m : Mutation
+        The mutation.
+    workdir : Path
+        Where the mutated file is written.
+    files : dict
+        File name -> path of the unmutated files (for mutations of the arguments only).
+    main : callable, optional
+        ``main(argv) -> status``; default :func:`mpc_acc.cli.main`.
+    """
+    entry = main if main is not None else _cli_main()
     if m.content is None:
         path = files[m.base]
     else:
@@ -146,7 +172,7 @@ def run_mutation(m: Mutation, workdir: Path, files: dict[str, Path]) -> FuzzOutc
     out, err = io.StringIO(), io.StringIO()
     try:
         with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
-            status: int | None = main([m.command, str(path), *m.args, "--json"])
+            status: int | None = entry([m.command, str(path), *m.args, "--json"])
     except SystemExit as exc:  # argparse
         status = exc.code if isinstance(exc.code, int) else 2
     except Exception as exc:
@@ -156,7 +182,22 @@ def run_mutation(m: Mutation, workdir: Path, files: dict[str, Path]) -> FuzzOutc
     return FuzzOutcome(m, status, clean, text.strip())
 
 
-def fuzz(files: list[Path], count: int, seed: int, workdir: Path) -> list[FuzzOutcome]:
-    """Run ``count`` mutations; see :func:`run_mutation`."""
+def fuzz(files: list[Path], count: int, seed: int, workdir: Path, main: EntryPoint | None = None) -> list[FuzzOutcome]:
+    """Run ``count`` mutations of ``files`` through ``main``; see :func:`run_mutation`.
+
+    Parameters
+    ----------
+    files : list of Path
+        Problem and scenario files to mutate.
+    count : int
+        Number of mutations.
+    seed : int
+        Random seed of :func:`mutations`.
+    workdir : Path
+        Where mutated files are written.
+    main : callable, optional
+        The entry point, ``main(argv) -> status``; default :func:`mpc_acc.cli.main`.
+    """
+    entry = main if main is not None else _cli_main()
     by_name = {f.name: f for f in files}
-    return [run_mutation(m, workdir, by_name) for m in mutations(files, count, seed)]
+    return [run_mutation(m, workdir, by_name, entry) for m in mutations(files, count, seed)]

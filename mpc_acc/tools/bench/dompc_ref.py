@@ -6,7 +6,7 @@ problem that :class:`~mpc_acc.controllers.mpc_qp.controller.MpcQpController` sol
 horizon is ``N`` uniform stages of ``h = dt``). It exists to time mpc-qp
 against a general-purpose NMPC toolbox on the same problem and to cross-check
 its closed-loop behaviour; it is not in the controller registry (do-mpc is an
-optional dependency) and :mod:`mpc_acc.tools.bench.runner` constructs it directly.
+optional dependency) and :mod:`mpc_acc.tools.bench.cases` constructs it directly.
 
 Model
 -----
@@ -89,11 +89,10 @@ import numpy.typing as npt
 
 from mpc_acc.controllers.base import Command, Controller, ControllerConfig, Observation
 from mpc_acc.controllers.common.commands import braking_jerk, clip_jerk
-from mpc_acc.controllers.mpc_qp.controller import _DEFAULTS as _QP_DEFAULTS
 from mpc_acc.controllers.mpc_qp.controller import leader_prediction
 from mpc_acc.errors import ParameterError
 
-__all__ = ["DoMpcController", "import_do_mpc"]
+__all__ = ["DoMpcController", "import_do_mpc", "mpc_qp_defaults"]
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -104,6 +103,15 @@ _BIG = 1e6  # stands in for an infinite bound in a stage parameter (IPOPT dislik
 
 # Stage parameters, in model order.
 _TVP = ("dxl", "vl", "al", "sref", "slope", "wg", "wv", "wa", "alo", "ahi", "jl", "follow", "vset")
+
+
+def mpc_qp_defaults() -> dict[str, float]:
+    """mpc-qp's defaults of the mirrored options (weights, slacks, margin, slope step, prediction) as floats."""
+    # The one access to mpc-qp's private option table: mpc-qp has no public defaults yet. When its
+    # typed options class exists, read the same fields from an instance of it here instead.
+    from mpc_acc.controllers.mpc_qp.controller import _DEFAULTS
+
+    return {k: float(_DEFAULTS[k]) for k in _MIRRORED}
 
 
 def import_do_mpc() -> Any:
@@ -161,7 +169,7 @@ class DoMpcController(Controller):
     def __init__(self, config: ControllerConfig) -> None:
         super().__init__(config)
         self._do_mpc = import_do_mpc()
-        opts: dict[str, Any] = {k: float(_QP_DEFAULTS[k]) for k in _MIRRORED}
+        opts: dict[str, Any] = dict(mpc_qp_defaults())
         opts.update(headway="tangent", grid=None, tol=1e-8, max_iter=500, ipopt={})
         own = {k: v for k, v in config.options.items() if k not in _FOREIGN_OPTIONS}
         unknown = sorted(set(own) - set(opts))
