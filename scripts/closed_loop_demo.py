@@ -9,15 +9,14 @@ from __future__ import annotations
 
 import argparse
 import os
-from pathlib import Path
 
 os.environ.setdefault("MPLBACKEND", "Agg")
 
+from mpc_acc.catalog import shipped_path
 from mpc_acc.tools.compare import compare
 
 SCENARIOS = ("closed_loop_approach", "leader_brake", "stop_and_go", "sine_leader", "cut_in", "udds", "us06",
              "real_trip")
-ROOT = Path(__file__).resolve().parents[1]
 
 
 def main() -> int:
@@ -27,7 +26,7 @@ def main() -> int:
     ap.add_argument("--controllers", default=None, help="comma-separated registry names (default: all)")
     ap.add_argument("--scenarios", default=",".join(SCENARIOS))
     args = ap.parse_args()
-    files = [ROOT / "problems" / f"{s}.toml" for s in args.scenarios.split(",")]
+    files = [shipped_path(s) for s in args.scenarios.split(",")]
     ctrls = args.controllers.split(",") if args.controllers else None
     rows = compare(files, ctrls, args.out, duration=args.duration)
     for r in rows:
