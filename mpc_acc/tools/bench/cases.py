@@ -130,12 +130,19 @@ def controller_specs() -> list[ControllerSpec]:
     (and its weights set to mpc-qp's), so that neither engages a time-scaled
     approach: both then solve the regulation problem that the do-mpc reference
     (:class:`~mpc_acc.tools.bench.dompc_ref.DoMpcController`) transcribes.
+
+    Raises
+    ------
+    ParameterError
+        If do-mpc (the reference) is not installed.
     """
     import qpsolvers
 
     from mpc_acc.controllers import make_controller
     from mpc_acc.controllers.mpc_nlp.controller import NlpWeights
-    from mpc_acc.tools.bench.dompc_ref import DoMpcController
+    from mpc_acc.tools.bench.dompc_ref import DoMpcController, import_do_mpc
+
+    import_do_mpc()  # without do-mpc there is no reference: say so before any run, not after minutes of them
 
     def mk(name: str, solver: str, **options: Any) -> Callable[[ControllerConfig], Controller]:
         return lambda cfg: make_controller(name, _with_options(cfg, solver, **options))
