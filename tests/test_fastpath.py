@@ -18,8 +18,8 @@ from hypothesis import strategies as st
 from mpc_acc.approach.closed_form import approach_coefficients, evaluate
 from mpc_acc.controllers import ControllerConfig, Observation, make_controller
 from mpc_acc.controllers.common.prediction import leader_prediction
-from mpc_acc.controllers.mpc_qp.options import MpcQpOptions
 from mpc_acc.controllers.mpc_qp.fastpath import LIMITS, certify, first_violation, terminal_regulator, terminal_weights
+from mpc_acc.controllers.mpc_qp.options import MpcQpOptions
 from mpc_acc.limits import PROFILES
 
 TOL = 1e-9

@@ -17,8 +17,8 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from mpc_acc.controllers.base import ControllerConfig, Observation
-from mpc_acc.controllers.mpc_qp import parametric
 from mpc_acc.controllers.common.prediction import leader_prediction
+from mpc_acc.controllers.mpc_qp import parametric
 from mpc_acc.controllers.mpc_qp.controller import MpcQpController
 from mpc_acc.limits import PROFILES
 

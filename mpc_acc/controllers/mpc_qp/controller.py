@@ -113,9 +113,6 @@ from mpc_acc.errors import ParameterError
 
 __all__ = ["MpcQpController", "Plan", "leader_prediction"]
 
-_DEFAULTS: dict[str, float] = MpcQpOptions().legacy_dict()
-"""The defaults as floats, for ``tools/bench/dompc_ref.py`` (which mirrors some of them); new code
-reads :class:`MpcQpOptions`."""
 
 
 def resolve_solver(name: str) -> tuple[str, str]:

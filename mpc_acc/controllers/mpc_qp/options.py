@@ -18,7 +18,7 @@ from __future__ import annotations
 
 import dataclasses
 from dataclasses import dataclass
-from typing import Any, ClassVar, TypeVar
+from typing import TypeVar
 
 from mpc_acc.controllers.common.prediction import ACCEL_TIME
 from mpc_acc.controllers.options import Options, option
@@ -125,13 +125,9 @@ class MpcQpOptions(OsqpSettings, SolvePaths, Planning, Weights):
     :class:`OsqpSettings`, in that order.
     """
 
-    extra_keys: ClassVar[tuple[str, ...]] = ("shield", "gm", "helly", "idm")
-    """Keys handled elsewhere: the safety shield (``make_controller``) and the driver-model
-    parameters every scenario file puts into ``config.options``."""
-
     def group(self, cls: type[G]) -> G:
         """The values of one group (``options.group(Weights)``)."""
-        return cls(**{f.name: getattr(self, f.name) for f in dataclasses.fields(cls)})  # type: ignore[arg-type]
+        return cls(**{f.name: getattr(self, f.name) for f in dataclasses.fields(cls)})
 
     @property
     def weights(self) -> Weights:
@@ -152,7 +148,3 @@ class MpcQpOptions(OsqpSettings, SolvePaths, Planning, Weights):
     def osqp(self) -> OsqpSettings:
         """The OSQP settings."""
         return self.group(OsqpSettings)
-
-    def legacy_dict(self) -> dict[str, Any]:
-        """Every option as a float, as the old untyped ``_DEFAULTS`` held them (for the do-mpc reference)."""
-        return {k: float(v) for k, v in self.to_dict().items()}

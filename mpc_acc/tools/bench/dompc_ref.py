@@ -89,7 +89,7 @@ import numpy.typing as npt
 
 from mpc_acc.controllers.base import Command, Controller, ControllerConfig, Observation
 from mpc_acc.controllers.common.commands import braking_jerk, clip_jerk
-from mpc_acc.controllers.mpc_qp.controller import leader_prediction
+from mpc_acc.controllers.mpc_qp import leader_prediction
 from mpc_acc.errors import ParameterError
 
 __all__ = ["DoMpcController", "import_do_mpc", "mpc_qp_defaults"]
@@ -107,11 +107,10 @@ _TVP = ("dxl", "vl", "al", "sref", "slope", "wg", "wv", "wa", "alo", "ahi", "jl"
 
 def mpc_qp_defaults() -> dict[str, float]:
     """mpc-qp's defaults of the mirrored options (weights, slacks, margin, slope step, prediction) as floats."""
-    # The one access to mpc-qp's private option table: mpc-qp has no public defaults yet. When its
-    # typed options class exists, read the same fields from an instance of it here instead.
-    from mpc_acc.controllers.mpc_qp.controller import _DEFAULTS
+    from mpc_acc.controllers.mpc_qp import MpcQpOptions
 
-    return {k: float(_DEFAULTS[k]) for k in _MIRRORED}
+    defaults = MpcQpOptions().to_dict()
+    return {k: float(defaults[k]) for k in _MIRRORED}
 
 
 def import_do_mpc() -> Any:
