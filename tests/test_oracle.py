@@ -74,7 +74,7 @@ def _qp_plan(opts: dict):
     obs = observation(PAPER)
     ctrl.reset(obs)
     cmd = ctrl.step(obs)
-    return ctrl._last_plan, cmd.info.get("status")  # public after the mpc_qp split
+    return ctrl.last_plan, cmd.info.get("status")
 
 
 def _nlp_plan(transcription: str):
