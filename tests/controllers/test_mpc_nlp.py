@@ -10,7 +10,8 @@ import pytest
 from mpc_acc.approach.closed_form import evaluate, quintic_coefficients, solve_closed_form
 from mpc_acc.approach.problem import Approach
 from mpc_acc.controllers.base import ControllerConfig, Observation
-from mpc_acc.controllers.mpc_nlp.controller import MpcNlpController, leader_prediction
+from mpc_acc.controllers.mpc_nlp import MpcNlpController, MpcNlpOptions, NlpStatus, NlpWeights, leader_prediction
+from mpc_acc.errors import ParameterError
 from mpc_acc.limits import PROFILES
 
 PAPER = Approach(v_f0=20.0, a_f0=0.0, gap0=200.0, v_l0=10.0, a_l0=0.0, P=6.0, tau_d=1.0, p=2.367)
@@ -221,8 +222,8 @@ def test_solver_failure_falls_back(monkeypatch: pytest.MonkeyPatch, mode: str) -
     ctrl = _ctrl("jis-d0801")
     obs = Observation(0.0, 30.0, 0.0, 40.0, 15.0, 0.0)  # closer than the target headway
     ctrl.reset(obs)
-    monkeypatch.setattr(ctrl, "_solver_cold", _Broken(mode))
-    monkeypatch.setattr(ctrl, "_solver_warm", _Broken(mode))
+    monkeypatch.setattr(ctrl.nlp, "solver_cold", _Broken(mode))
+    monkeypatch.setattr(ctrl.nlp, "solver_warm", _Broken(mode))
     cmd = ctrl.step(obs)
     assert cmd.fallback and not cmd.solver_ok and cmd.mode == "fallback"
     assert cmd.jerk is not None and math.isfinite(cmd.jerk)
@@ -239,8 +240,8 @@ def test_fallback_uses_previous_plan(monkeypatch: pytest.MonkeyPatch) -> None:
     assert first.solver_ok
     plan = ctrl.last_plan
     assert plan is not None
-    monkeypatch.setattr(ctrl, "_solver_warm", _Broken("raise"))
-    monkeypatch.setattr(ctrl, "_solver_cold", _Broken("raise"))
+    monkeypatch.setattr(ctrl.nlp, "solver_warm", _Broken("raise"))
+    monkeypatch.setattr(ctrl.nlp, "solver_cold", _Broken("raise"))
     obs = Observation(0.1, 20.0, 0.0, 199.0, 10.0, 0.0)
     cmd = ctrl.step(obs)
     assert cmd.fallback and cmd.info["fallback_kind"] == "previous_plan"
@@ -329,3 +330,110 @@ def test_small_closing_speed_does_not_engage_a_long_approach() -> None:
     cmd = ctrl.step(obs)
     L = 130.0 - ctrl.config.headway(20.0, 20.0)
     assert cmd.info["t_rem"] == pytest.approx(min(ctrl.config.p * L / 5.0, 60.0))
+
+
+class _FailingWarm:
+    """The warm instance reports max_iter; the cold retry is the real solver."""
+
+    def __init__(self, real) -> None:
+        self.real = real
+
+    def __call__(self, **kw):
+        return self.real(**kw)
+
+    def stats(self):
+        return {"return_status": NlpStatus.MAX_ITER.value, "success": False, "iter_count": 100}
+
+
+def test_failed_warm_start_is_retried_cold(monkeypatch: pytest.MonkeyPatch) -> None:
+    ctrl = _ctrl("none")
+    ctrl.reset(OBS0)
+    assert ctrl.step(OBS0).info["status"] == NlpStatus.SOLVED  # the first step is a cold start
+    monkeypatch.setattr(ctrl.nlp, "solver_warm", _FailingWarm(ctrl.nlp.solver_warm))
+    cmd = ctrl.step(Observation(0.1, 20.0, 0.0, 199.0, 10.0, 0.0))
+    # A retry is not a failure; the status says what happened, in the string simulate counts.
+    assert cmd.solver_ok and not cmd.fallback
+    assert ctrl.retries == 1 and ctrl.failures == 0
+    assert cmd.info["status"] == "Solve_Succeeded (cold retry after warm Maximum_Iterations_Exceeded)"
+    assert cmd.info["status"] == NlpStatus.cold_retry(NlpStatus.SOLVED, NlpStatus.MAX_ITER)
+    assert cmd.info["iterations"] > 100
+
+
+# -- options ----------------------------------------------------------------------
+
+
+@pytest.mark.parametrize(
+    ("key", "value"),
+    [
+        ("no_such", 1),  # unknown
+        ("w_gap_typo", 5.0),
+        ("banded", 0.5),  # an mpc-qp option: unknown for mpc-nlp
+        ("banded", 0),
+        ("tol", 0.0),  # tol in (0, 0.01)
+        ("tol", 0.5),
+        ("tol", math.nan),
+        ("max_iter", 0),
+        ("hold_steps", 2.5),
+        ("warm_multipliers", 0.5),
+        ("transcription", "trapezoidal"),
+        ("jerk_output", "mean"),
+        ("t_arrival_max", 0.0),
+        ("engage_dv", -0.1),
+        ("w_u", 0.0),
+        ("ipopt", {"max_iter": True}),
+        ("ipopt", 3),
+        ("weights", {"stage": (1.0, 1.0, 1.0)}),
+    ],
+)
+def test_options_refuse_unknown_keys_and_bad_values(key: str, value: object) -> None:
+    with pytest.raises(ParameterError, match=f"controller.options.{key}") as exc:
+        MpcNlpOptions.from_mapping({key: value}, owner="mpc-nlp")
+    assert "\n" not in str(exc.value)
+    with pytest.raises(ParameterError):
+        _ctrl(options={key: value})
+
+
+def test_options_convert_and_stay_immutable() -> None:
+    o = MpcNlpOptions.from_mapping({"hold_steps": 3.0, "uniform_stages": 1, "tol": 1e-6, "w_u": 2,
+                                    "ipopt": {"linear_solver": "mumps"}, "shield": False, "gm": object()},
+                                   owner="mpc-nlp")
+    assert o.hold_steps == 3 and isinstance(o.hold_steps, int)
+    assert o.uniform_stages is True and o.w_u == 2.0 and isinstance(o.w_u, float)
+    assert o.ipopt == (("linear_solver", "mumps"),) and o.ipopt_options == {"linear_solver": "mumps"}
+    hash(o)  # every field is immutable
+    with pytest.raises(AttributeError):
+        o.tol = 1e-3  # type: ignore[misc]
+    assert {name for name, *_ in MpcNlpOptions.describe()} >= {"w_u", "w_gap", "w_v", "w_a", "tol", "ipopt"}
+    assert all(doc for *_, doc in MpcNlpOptions.describe())
+
+
+def test_nlp_weights_are_the_flat_options() -> None:
+    w = NlpWeights(regulation_gain=10.0, stage=(2.0, 3.0, 4.0), slack=(1.0, 1.0), vset_slack=(5.0, 6.0))
+    o = MpcNlpOptions.from_mapping({"weights": w, "tol": 1e-6}, owner="mpc-nlp")
+    assert (o.terminal_gain_reg, o.w_gap, o.w_v, o.w_a, o.slack_lin, o.vset_slack_quad) == (10.0, 2, 3, 4, 1, 6)
+    assert o.weights == w and o.tol == 1e-6
+    assert MpcNlpOptions().weights == NlpWeights()
+    with pytest.raises(ParameterError, match="w_gap"):
+        MpcNlpOptions.from_mapping({"weights": w, "w_gap": 1.0}, owner="mpc-nlp")
+
+
+def test_w_u_weighs_the_jerk() -> None:
+    """w_u = 2 changes the plan, and is the same as halving every other weight.
+
+    The cost is w_u sum u^2 h + (the other terms, linear in their weights):
+    doubling w_u and halving all the others scales the cost by 2 and leaves the
+    optimum. A regulation plan (leader faster: T_rem = 0, every stage tracked),
+    where jerk and tracking errors are traded; the paper's approach meets its
+    terminal state whatever w_u is. Tolerance: IPOPT's tol (1e-8) on two
+    differently scaled problems.
+    """
+    obs = Observation(0.0, 10.0, 0.0, 30.0, 15.0, 0.0)
+    base = _ctrl("none").plan(obs)
+    heavy = _ctrl("none", options={"w_u": 2.0}).plan(obs)
+    half = {k: v / 2.0 for k, v in NlpWeights().as_options().items()}
+    scaled = _ctrl("none", options=half).plan(obs)
+    assert base.success and heavy.success and scaled.success and base.t_rem == 0.0
+    assert np.max(np.abs(heavy.jerk - base.jerk)) > 1e-2 * np.max(np.abs(base.jerk))
+    assert heavy.objective == pytest.approx(2.0 * scaled.objective, rel=1e-6)
+    np.testing.assert_allclose(scaled.jerk, heavy.jerk, atol=1e-6)
+    np.testing.assert_allclose(scaled.gap, heavy.gap, atol=1e-5)
