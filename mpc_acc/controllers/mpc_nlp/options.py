@@ -121,7 +121,8 @@ class MpcNlpOptions(Options):
         return [(r[0], "table", r[2], _IPOPT_ALLOWED, r[4]) if r[0] == "ipopt" else r for r in rows]
 
     @classmethod
-    def from_mapping(cls, values: Mapping[str, Any] | Self | None, owner: str) -> Self:
+    def from_mapping(cls, values: Mapping[str, Any] | Self | None, owner: str,
+                     defaults: Mapping[str, Any] | None = None) -> Self:
         """Validated options; an :class:`NlpWeights` under ``weights`` gives the weight options.
 
         Raises
@@ -140,7 +141,7 @@ class MpcNlpOptions(Options):
             if both:
                 raise ParameterError(f"controller.options: weights and {', '.join(both)} both given for {owner}")
             values = {**flat, **rest}
-        return super().from_mapping(values, owner)
+        return super().from_mapping(values, owner, defaults)
 
     @property
     def ipopt_options(self) -> dict[str, str | int | float]:
