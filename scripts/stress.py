@@ -15,10 +15,11 @@ from pathlib import Path
 
 os.environ.setdefault("MPLBACKEND", "Agg")
 
+from mpc_acc.catalog import shipped_dir
+from mpc_acc.cli import main as cli_main
 from mpc_acc.tools.fuzz import fuzz
 from mpc_acc.tools.stress import stress
 
-ROOT = Path(__file__).resolve().parents[1]
 COLS = ("cases", "collisions", "limit_violations", "emergencies", "failures", "fallbacks", "nan", "crashes",
         "slow_recovery", "seconds")
 
@@ -42,7 +43,7 @@ def main() -> int:
         faulty = stress(names, args.fault_cases, args.seed + 10**6, args.duration, faults=True, workers=args.workers)
         rows += [(f"{n} observation faults", faulty[n]) for n in names]
     with tempfile.TemporaryDirectory() as tmp:
-        fz = fuzz(sorted((ROOT / "problems").glob("*.toml")), args.fuzz, args.seed, Path(tmp))
+        fz = fuzz(sorted(shipped_dir().glob("*.toml")), args.fuzz, args.seed, Path(tmp), main=cli_main)
     clean = sum(r.clean for r in fz)
     print(f"{'run':32s} " + " ".join(f"{c:>16s}" for c in COLS))
     for label, t in rows:

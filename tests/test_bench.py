@@ -34,7 +34,7 @@ def _qp_plan(solver: str):  # mpc-qp's regulation-mode (t_arrival_max = 0) first
     q.reset(OBS)
     cmd = q.step(OBS)
     assert cmd.solver_ok and cmd.info["t_rem"] == 0.0
-    return cmd, q._last_plan
+    return cmd, q.last_plan
 
 
 def _dompc_plan(**options):
@@ -144,7 +144,7 @@ def test_leader_stopping_at_the_horizon_end_is_the_same_qp():
     cd = d.step(obs)
     assert cq.solver_ok and cd.solver_ok
     assert abs(cd.jerk - cq.jerk) <= 1e-5
-    np.testing.assert_allclose(d.last_plan["a"], q._last_plan.a, atol=1e-5, rtol=0.0)
+    np.testing.assert_allclose(d.last_plan["a"], q.last_plan.a, atol=1e-5, rtol=0.0)
 
 
 def test_dompc_reference_is_not_a_registered_controller():

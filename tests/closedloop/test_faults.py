@@ -107,11 +107,11 @@ class _NlpStatus:
 @pytest.mark.parametrize("fault", ["iteration_limit", "infeasible"])
 def test_qp_solver_faults_in_closed_loop(monkeypatch, fault):
     sc = _scenario("mpc-qp", gap0=26.0, leader=PiecewiseAccelLeader(20.0, (0.0, 5.0), (0.0, -2.0)))
-    cfg = replace(sc.config, options={"banded": 0, "fast_path": 0})  # force every step through OSQP
+    # force every step through OSQP
+    cfg = replace(sc.config, options={"banded": 0, "fast_path": 0, "kkt_cache": 0})
     ctrl = make_controller("mpc-qp", cfg)
-    inner = ctrl.inner
-    monkeypatch.setattr(inner, "_kkt_try", lambda *a, **k: None)
-    monkeypatch.setattr(inner, "_osqp_solve", _qp_iteration_limit if fault == "iteration_limit" else _qp_infeasible)
+    monkeypatch.setattr(ctrl.inner.paths["osqp"], "run",
+                        _qp_iteration_limit if fault == "iteration_limit" else _qp_infeasible)
     r = simulate(replace(sc, config=cfg), ctrl)
     assert _finite(r) and not r.collision
     assert r.solver["failures"] > 0 and r.solver["fallbacks"] > 0
@@ -121,8 +121,8 @@ def test_qp_solver_faults_in_closed_loop(monkeypatch, fault):
 def test_nlp_solver_faults_in_closed_loop(monkeypatch, status):
     sc = _scenario("mpc-nlp", gap0=26.0, leader=PiecewiseAccelLeader(20.0, (0.0, 5.0), (0.0, -2.0)), duration=10.0)
     ctrl = make_controller("mpc-nlp", sc.config)
-    monkeypatch.setattr(ctrl.inner, "_solver_cold", _NlpStatus(status))
-    monkeypatch.setattr(ctrl.inner, "_solver_warm", _NlpStatus(status))
+    monkeypatch.setattr(ctrl.inner.nlp, "solver_cold", _NlpStatus(status))
+    monkeypatch.setattr(ctrl.inner.nlp, "solver_warm", _NlpStatus(status))
     r = simulate(sc, ctrl)
     assert _finite(r) and not r.collision
     assert r.solver["failures"] > 0 and r.solver["fallbacks"] > 0

@@ -99,8 +99,8 @@ def markdown_report(report: dict[str, Any]) -> str:
     for scen in dict.fromkeys(r["scenario"] for r in rows):
         lines += _time_table(rows, scen, "median step time [ms] (ratio to do-mpc at the same N)",
                              lambda r: f"{_ms(r['median_s'])} ({r['ratio_vs_dompc']:.3g}x)")
-        lines += _time_table(rows, scen, "p95 / max step time [ms]",
-                             lambda r: f"{_ms(r['p95_s'])} / {_ms(r['max_s'])}")
+        lines += _time_table(rows, scen, "p95 / p99 / max step time [ms]",
+                             lambda r: f"{_ms(r['p95_s'])} / {_ms(r.get('p99_s', math.nan))} / {_ms(r['max_s'])}")
     lines += _agreement_table(rows)
     lines += _reference_table(rows)
     b = report["batch"]

@@ -32,12 +32,12 @@ __all__ = ["batch_throughput", "collocation_times", "machine_info", "step_time_s
 
 
 def step_time_stats(times: list[float]) -> dict[str, float]:
-    """``median_s``, ``p95_s``, ``max_s`` [s] and ``samples`` of pooled step times (NaN and 0 when empty)."""
+    """``median_s``, ``p95_s``, ``p99_s``, ``max_s`` [s] and ``samples`` of pooled step times (NaN and 0 when empty)."""
     arr = np.asarray(times, dtype=float)
     if arr.size == 0:
-        return {"median_s": math.nan, "p95_s": math.nan, "max_s": math.nan, "samples": 0}
-    return {"median_s": float(np.median(arr)), "p95_s": float(np.percentile(arr, 95)), "max_s": float(arr.max()),
-            "samples": int(arr.size)}
+        return {"median_s": math.nan, "p95_s": math.nan, "p99_s": math.nan, "max_s": math.nan, "samples": 0}
+    return {"median_s": float(np.median(arr)), "p95_s": float(np.percentile(arr, 95)),
+            "p99_s": float(np.percentile(arr, 99)), "max_s": float(arr.max()), "samples": int(arr.size)}
 
 
 def timed_run(spec: ControllerSpec, sc: Scenario, repeats: int, warmup: int) -> dict[str, Any]:
