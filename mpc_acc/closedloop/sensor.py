@@ -138,7 +138,7 @@ class Sensor:
         Observation
             The reading handed to the controller.
         """
-        if obs.gap > self.max_range:
+        if obs.gap > self.max_range:  # detect() inlined: one call less per step
             obs = replace(obs, gap=math.inf)
         if self.faults is None:
             return obs
