@@ -117,6 +117,7 @@ def simulate(
         modes.append(cmd.mode)
         status = cmd.info.get("status")
         if isinstance(status, str):
+            status = str(status)  # a status enum (str-valued) is counted under its plain string
             statuses[status] = statuses.get(status, 0) + 1
         held = cmd.info.get("leader")
         if held in ("held", "lost"):
