@@ -437,3 +437,9 @@ def test_w_u_weighs_the_jerk() -> None:
     assert heavy.objective == pytest.approx(2.0 * scaled.objective, rel=1e-6)
     np.testing.assert_allclose(scaled.jerk, heavy.jerk, atol=1e-6)
     np.testing.assert_allclose(scaled.gap, heavy.gap, atol=1e-5)
+
+
+def test_ipopt_options_reach_ipopt() -> None:
+    # The table is applied over the controller's own settings (here its max_iter = 100).
+    plan = _ctrl("none", options={"ipopt": {"max_iter": 1}}).plan(OBS0)
+    assert not plan.success and plan.status == NlpStatus.MAX_ITER and plan.iterations == 1
