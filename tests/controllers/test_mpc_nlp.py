@@ -178,7 +178,7 @@ def test_leader_stop_on_a_summed_stage_end_counts_as_stopped() -> None:
     # Ten 0.1 s stages sum to 0.9999999999999999 s, just below a 1 s stop: that stage end
     # must read "stopped" (v = a = 0), as in mpc-qp's prediction and do-mpc's reference,
     # not "still braking at v = 0" (a = a_l), whatever way the sum rounded.
-    from mpc_acc.controllers.mpc_qp.controller import leader_prediction as qp_prediction
+    from mpc_acc.controllers.mpc_qp import leader_prediction as qp_prediction
 
     tk = np.concatenate(([0.0], np.cumsum(np.full(10, 0.1))))
     assert tk[-1] < 1.0
@@ -395,7 +395,7 @@ def test_options_refuse_unknown_keys_and_bad_values(key: str, value: object) -> 
 
 def test_options_convert_and_stay_immutable() -> None:
     o = MpcNlpOptions.from_mapping({"hold_steps": 3.0, "uniform_stages": 1, "tol": 1e-6, "w_u": 2,
-                                    "ipopt": {"linear_solver": "mumps"}, "shield": False, "gm": object()},
+                                    "ipopt": {"linear_solver": "mumps"}, "shield": False},
                                    owner="mpc-nlp")
     assert o.hold_steps == 3 and isinstance(o.hold_steps, int)
     assert o.uniform_stages is True and o.w_u == 2.0 and isinstance(o.w_u, float)

@@ -13,7 +13,7 @@ from __future__ import annotations
 
 from collections.abc import Iterable, Mapping
 from dataclasses import dataclass
-from typing import Any, ClassVar, Self
+from typing import Any, Self
 
 from mpc_acc.controllers.options import Options, option
 from mpc_acc.errors import ParameterError
@@ -51,10 +51,6 @@ class MpcNlpOptions(Options):
 
     The jerk weight ``w_u = 1`` fixes the scale of the other weights.
     """
-
-    extra_keys: ClassVar[tuple[str, ...]] = ("shield", "gm", "helly", "idm")
-    """Keys handled elsewhere: ``shield`` (make_controller) and the driver models' parameters,
-    which the scenario loader puts into every controller's options."""
 
     transcription: str = option(
         "exact", choices=TRANSCRIPTIONS,

@@ -139,7 +139,6 @@ def controller_specs() -> list[ControllerSpec]:
     import qpsolvers
 
     from mpc_acc.controllers import make_controller
-    from mpc_acc.controllers.mpc_nlp.controller import NlpWeights
     from mpc_acc.tools.bench.dompc_ref import DoMpcController, import_do_mpc
 
     import_do_mpc()  # without do-mpc there is no reference: say so before any run, not after minutes of them
@@ -156,9 +155,11 @@ def controller_specs() -> list[ControllerSpec]:
         # One timed repeat: cold solves, 10-1000x slower than the direct path, which vary little.
         specs.append(ControllerSpec(f"mpc-qp qpsolvers:{s}", mk("mpc-qp", solver, t_arrival_max=0.0), DOMPC,
                                     repeats=1))
-    nlp_w = NlpWeights(regulation_gain=10.0, slack=(1.0, 1.0), vset_slack=(1.0, 1.0))
+    # mpc-nlp with mpc-qp's regulation gain and unit slack penalties, as the exact reference has them
+    nlp_w = {"terminal_gain_reg": 10.0, "slack_lin": 1.0, "slack_quad": 1.0, "vset_slack_lin": 1.0,
+             "vset_slack_quad": 1.0}
     specs += [
-        ControllerSpec("mpc-nlp", mk("mpc-nlp", "ipopt", engage_dv=1e3, weights=nlp_w), DOMPC_EXACT),
+        ControllerSpec("mpc-nlp", mk("mpc-nlp", "ipopt", engage_dv=1e3, **nlp_w), DOMPC_EXACT),
         ControllerSpec(DOMPC, lambda cfg: DoMpcController(_with_options(cfg, "ipopt"))),
         ControllerSpec(DOMPC_EXACT, lambda cfg: DoMpcController(
             _with_options(cfg, "ipopt", headway="exact", leader_accel_time=math.inf, grid="mpc-nlp")), repeats=1),
