@@ -16,6 +16,7 @@ from pathlib import Path
 from typing import Any
 
 from mpc_acc.catalog import resolve
+from mpc_acc.constants import MAX_ACCEL, MAX_DECEL, MAX_SPEED
 from mpc_acc.errors import ProblemError
 from mpc_acc.limits import PROFILES, LimitProfile, get_profile
 from mpc_acc.schema import Field, Schema, apply_overrides, read_toml, validate
@@ -32,8 +33,6 @@ __all__ = [
 DEFAULT_DECEL = 6.0
 """Default maximum deceleration d = d_l [m/s^2]; equal values cancel in Eq. 12."""
 
-MAX_SPEED = 70.0  # [m/s] 252 km/h, beyond any road vehicle in ACC
-MAX_ACCEL = 15.0  # [m/s^2] well beyond tyre-road friction
 
 APPROACH_SCHEMA: Schema = {
     "problem": {
@@ -42,18 +41,18 @@ APPROACH_SCHEMA: Schema = {
     },
     "follower": {
         "speed": Field(lo=0.0, hi=MAX_SPEED, unit="m/s"),
-        "accel": Field(lo=-MAX_ACCEL, hi=MAX_ACCEL, unit="m/s^2", default=0.0),
+        "accel": Field(lo=-MAX_DECEL, hi=MAX_ACCEL, unit="m/s^2", default=0.0),
     },
     "leader": {
         "gap": Field(lo=0.0, hi=10_000.0, lo_open=True, unit="m"),
         "speed": Field(lo=0.0, hi=MAX_SPEED, unit="m/s"),
-        "accel": Field(lo=-MAX_ACCEL, hi=MAX_ACCEL, unit="m/s^2", default=0.0),
+        "accel": Field(lo=-MAX_DECEL, hi=MAX_ACCEL, unit="m/s^2", default=0.0),
     },
     "driver": {
         "P": Field(lo=0.0, hi=100.0, unit="m"),
         "tau_d": Field(lo=0.0, hi=10.0, unit="s"),
-        "d": Field(lo=0.0, hi=MAX_ACCEL, lo_open=True, unit="m/s^2", default=DEFAULT_DECEL),
-        "d_l": Field(lo=0.0, hi=MAX_ACCEL, lo_open=True, unit="m/s^2", default=DEFAULT_DECEL),
+        "d": Field(lo=0.0, hi=MAX_DECEL, lo_open=True, unit="m/s^2", default=DEFAULT_DECEL),
+        "d_l": Field(lo=0.0, hi=MAX_DECEL, lo_open=True, unit="m/s^2", default=DEFAULT_DECEL),
         "p": Field(lo=0.0, hi=50.0, lo_open=True, default=None),
         "tf": Field(lo=0.0, hi=3600.0, lo_open=True, unit="s", default=None),
     },

@@ -16,7 +16,7 @@ from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
-from mpc_acc.approach.problem import APPROACH_SCHEMA, MAX_ACCEL, MAX_SPEED
+from mpc_acc.approach.problem import APPROACH_SCHEMA
 from mpc_acc.catalog import resolve
 from mpc_acc.closedloop.leaders import (
     BrakingLeader,
@@ -28,6 +28,7 @@ from mpc_acc.closedloop.leaders import (
     TraceLeader,
     load_trace,
 )
+from mpc_acc.constants import MAX_ACCEL, MAX_DECEL, MAX_SPEED
 from mpc_acc.controllers.base import ControllerConfig
 from mpc_acc.errors import InputError, OptionError, ProblemError
 from mpc_acc.limits import PROFILES, LimitProfile, get_profile
@@ -47,13 +48,13 @@ SCENARIO_SCHEMA: Schema = {
         "profile": Field("str", choices=LEADER_PROFILES, default="constant"),
         "gap": Field(lo=0.0, hi=10_000.0, lo_open=True, unit="m"),
         "speed": Field(lo=0.0, hi=MAX_SPEED, unit="m/s", default=0.0),
-        "accel": Field(lo=-MAX_ACCEL, hi=MAX_ACCEL, unit="m/s^2", default=0.0),
+        "accel": Field(lo=-MAX_DECEL, hi=MAX_ACCEL, unit="m/s^2", default=0.0),
         "start": Field(lo=0.0, hi=1e6, unit="s", default=10.0),
-        "decel": Field(lo=0.0, hi=15.0, lo_open=True, unit="m/s^2", default=3.0),
+        "decel": Field(lo=0.0, hi=MAX_DECEL, lo_open=True, unit="m/s^2", default=3.0),
         "final_speed": Field(lo=0.0, hi=MAX_SPEED, unit="m/s", default=0.0),
         "cruise": Field(lo=0.0, hi=1e6, unit="s", default=10.0),
         "dwell": Field(lo=0.0, hi=1e6, unit="s", default=5.0),
-        "go_accel": Field(lo=0.0, hi=10.0, lo_open=True, unit="m/s^2", default=1.5),
+        "go_accel": Field(lo=0.0, hi=MAX_ACCEL, lo_open=True, unit="m/s^2", default=1.5),
         "amplitude": Field(lo=0.0, hi=MAX_SPEED, unit="m/s", default=2.0),
         "period": Field(lo=0.0, hi=1e6, lo_open=True, unit="s", default=20.0),
         "cut_in_time": Field(lo=0.0, hi=1e6, unit="s", default=20.0),

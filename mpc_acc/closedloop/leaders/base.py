@@ -17,15 +17,13 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 
+from mpc_acc.constants import MAX_ACCEL, MAX_DECEL, MAX_SPEED
 from mpc_acc.errors import ProblemError
 
 __all__ = ["MAX_ACCEL", "MAX_DECEL", "MAX_SPEED", "Leader", "check_number", "check_range", "check_time"]
 
 FloatArray = npt.NDArray[np.float64]
 
-MAX_SPEED = 100.0  # m/s, upper bound accepted for any leader speed
-MAX_DECEL = 15.0  # m/s^2
-MAX_ACCEL = 10.0  # m/s^2
 
 
 # --------------------------------------------------------------------------
