@@ -141,15 +141,7 @@ def mutations(files: list[Path], count: int, seed: int = 0) -> Iterator[Mutation
             yield Mutation(f"{i}:noise at {pos}", base, cmd, noisy.encode(), extra)
 
 
-def _cli_main() -> EntryPoint:
-    # Imported here, not at module level: the CLI imports the tools, not the other way round. Only a
-    # caller that passes no entry point (scripts/stress.py today) reaches this.
-    from mpc_acc.cli import main
-
-    return main
-
-
-def run_mutation(m: Mutation, workdir: Path, files: dict[str, Path], main: EntryPoint | None = None) -> FuzzOutcome:
+def run_mutation(m: Mutation, workdir: Path, files: dict[str, Path], main: EntryPoint) -> FuzzOutcome:
     """Run one mutation through the entry point ``main``; never raises.
 
     Parameters
@@ -160,10 +152,10 @@ def run_mutation(m: Mutation, workdir: Path, files: dict[str, Path], main: Entry
         Where the mutated file is written.
     files : dict
         File name -> path of the unmutated files (for mutations of the arguments only).
-    main : callable, optional
-        ``main(argv) -> status``; default :func:`mpc_acc.cli.main`.
+    main : callable
+        The entry point, ``main(argv) -> status`` (:func:`mpc_acc.cli.main`).
     """
-    entry = main if main is not None else _cli_main()
+    entry = main
     if m.content is None:
         path = files[m.base]
     else:
@@ -182,7 +174,7 @@ def run_mutation(m: Mutation, workdir: Path, files: dict[str, Path], main: Entry
     return FuzzOutcome(m, status, clean, text.strip())
 
 
-def fuzz(files: list[Path], count: int, seed: int, workdir: Path, main: EntryPoint | None = None) -> list[FuzzOutcome]:
+def fuzz(files: list[Path], count: int, seed: int, workdir: Path, main: EntryPoint) -> list[FuzzOutcome]:
     """Run ``count`` mutations of ``files`` through ``main``; see :func:`run_mutation`.
 
     Parameters
@@ -195,9 +187,10 @@ def fuzz(files: list[Path], count: int, seed: int, workdir: Path, main: EntryPoi
         Random seed of :func:`mutations`.
     workdir : Path
         Where mutated files are written.
-    main : callable, optional
-        The entry point, ``main(argv) -> status``; default :func:`mpc_acc.cli.main`.
+    main : callable
+        The entry point, ``main(argv) -> status`` (:func:`mpc_acc.cli.main`: the CLI sits
+        above the tools and passes itself in).
     """
-    entry = main if main is not None else _cli_main()
+    entry = main
     by_name = {f.name: f for f in files}
     return [run_mutation(m, workdir, by_name, entry) for m in mutations(files, count, seed)]
