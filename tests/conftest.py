@@ -7,19 +7,17 @@ from pathlib import Path
 import pytest
 
 from mpc_acc.approach.problem import Approach
-from mpc_acc.limits import PROFILES
-
-ROOT = Path(__file__).resolve().parents[1]
-PROBLEMS = ROOT / "problems"
+from mpc_acc.catalog import shipped_dir
+from problems import PAPER
 
 
 @pytest.fixture
 def paper() -> Approach:
-    """Hiraoka et al. (2005), Figs. 1-3, p = p*."""
-    return Approach(v_f0=20.0, a_f0=0.0, gap0=200.0, v_l0=10.0, a_l0=0.0, P=6.0, tau_d=1.0,
-                    p=2.367, limits=PROFILES["jis-d0801"], name="paper")
+    """Hiraoka et al. (2005), Figs. 1-3, p = p* (``tests/problems.py``)."""
+    return PAPER
 
 
 @pytest.fixture
 def problems_dir() -> Path:
-    return PROBLEMS
+    """The shipped problem files, as installed with the package."""
+    return shipped_dir()

@@ -4,8 +4,8 @@
 behind a leader at 10 m/s, P = 6 m, tau_d = 1 s, p = p* ~= 2.367, so
 tf = p L / dv = 43.5528 s (L = 200 - S = 184 m). ``ACCELERATING`` has nonzero
 initial accelerations and d != d_l (the shipped ``accelerating_leader.toml``).
-Both are unconstrained (``limits = none``) so that the quintic is the exact
-optimum of every method's problem.
+``PAPER_UNLIMITED`` and ``ACCELERATING`` are unconstrained (``limits = none``) so
+that the quintic is the exact optimum of every method's problem.
 """
 
 from __future__ import annotations
@@ -15,9 +15,11 @@ from dataclasses import replace
 from mpc_acc import Approach, ControllerConfig, Observation, load_approach
 from mpc_acc.limits import PROFILES
 
-PAPER = Approach(v_f0=20.0, a_f0=0.0, gap0=200.0, v_l0=10.0, a_l0=0.0, P=6.0, tau_d=1.0, p=2.367,
-                 limits=PROFILES["none"], name="paper")
-"""The paper's approach, Figs. 1-3."""
+PAPER = Approach(v_f0=20.0, a_f0=0.0, gap0=200.0, v_l0=10.0, a_l0=0.0, P=6.0, tau_d=1.0, p=2.367, name="paper")
+"""The paper's approach, Figs. 1-3, under the default JIS D 0801 limits (which it does not reach)."""
+
+PAPER_UNLIMITED = replace(PAPER, limits=PROFILES["none"])
+"""The same without limits: the quintic is then every transcription's exact optimum."""
 
 PAPER_TF = 43.5528
 """Its reaching time [s]: p L / dv = 2.367 * 184 / 10 (Hiraoka et al. 2005)."""
@@ -25,7 +27,7 @@ PAPER_TF = 43.5528
 ACCELERATING = replace(load_approach("accelerating_leader"), limits=PROFILES["none"])
 """Nonzero initial accelerations, an accelerating leader, d != d_l."""
 
-APPROACHES = {"paper": PAPER, "accelerating": ACCELERATING}
+APPROACHES = {"paper": PAPER_UNLIMITED, "accelerating": ACCELERATING}
 
 
 def observation(ap: Approach) -> Observation:

@@ -29,12 +29,12 @@ import pytest
 from mpc_acc import CollocationSettings, solve_closed_form, solve_collocation
 from mpc_acc.controllers.mpc_nlp.controller import MpcNlpController
 from mpc_acc.controllers.mpc_qp.controller import MpcQpController
-from problems import APPROACHES, PAPER, PAPER_TF, controller_config, observation
+from problems import APPROACHES, PAPER_TF, PAPER_UNLIMITED, controller_config, observation
 
 
 def test_paper_reaching_time():
     """Hiraoka et al. (2005): tf = p L / dv = 2.367 * 184 / 10 = 43.5528 s."""
-    assert PAPER.tf == pytest.approx(PAPER_TF, abs=1e-9)
+    assert PAPER_UNLIMITED.tf == pytest.approx(PAPER_TF, abs=1e-9)
 
 
 @pytest.mark.parametrize("name", sorted(APPROACHES))
@@ -50,8 +50,8 @@ def test_collocation(name, scheme):
 
 
 def _bounds(h: float) -> tuple[float, float, float]:
-    c = solve_closed_form(PAPER).coeffs
-    T = PAPER.tf
+    c = solve_closed_form(PAPER_UNLIMITED).coeffs
+    T = PAPER_UNLIMITED.tf
     tt = np.linspace(0.0, T, 2001)
     jp = float(np.max(np.abs(120.0 * c[0] * tt + 24.0 * c[1])))
     base = h * h / 12.0 * jp
@@ -70,16 +70,16 @@ QP_PATHS = {
 def _qp_plan(opts: dict):
     opts = dict(opts)
     solver = opts.pop("solver", "osqp")
-    ctrl = MpcQpController(controller_config(PAPER, solver=solver, options=opts))
-    obs = observation(PAPER)
+    ctrl = MpcQpController(controller_config(PAPER_UNLIMITED, solver=solver, options=opts))
+    obs = observation(PAPER_UNLIMITED)
     ctrl.reset(obs)
     cmd = ctrl.step(obs)
     return ctrl.last_plan, cmd.info.get("status")
 
 
 def _nlp_plan(transcription: str):
-    ctrl = MpcNlpController(controller_config(PAPER, options={"transcription": transcription}))
-    obs = observation(PAPER)
+    ctrl = MpcNlpController(controller_config(PAPER_UNLIMITED, options={"transcription": transcription}))
+    obs = observation(PAPER_UNLIMITED)
     ctrl.reset(obs)
     ctrl.step(obs)
     return ctrl.last_plan, None
@@ -102,8 +102,8 @@ def test_mpc_first_plan(plans, method):
         want = QP_PATHS[method.removeprefix("mpc-qp ")][1]
         if want is not None:
             assert status == want
-    assert plan.t[-1] == pytest.approx(PAPER.tf, rel=1e-9)
-    ref = solve_closed_form(PAPER, t=plan.t).trajectory
+    assert plan.t[-1] == pytest.approx(PAPER_UNLIMITED.tf, rel=1e-9)
+    ref = solve_closed_form(PAPER_UNLIMITED, t=plan.t).trajectory
     bx, bv, ba = _bounds(float(np.max(np.diff(plan.t))))
     assert np.max(np.abs(plan.gap - (ref.x_l - ref.x))) <= bx
     assert np.max(np.abs(plan.v - ref.v)) <= bv
@@ -127,6 +127,6 @@ def test_qp_paths_solve_the_same_qp(plans):
 def test_the_oracle_can_fail():
     """A plan that ignores its target (no tracking, no terminal weight) is caught by the same bounds."""
     plan, _ = _qp_plan({"terminal_gain": 0.0, "w_gap": 0.0, "w_v": 0.0, "w_a": 0.0, "fast_path": False})
-    ref = solve_closed_form(PAPER, t=plan.t).trajectory
+    ref = solve_closed_form(PAPER_UNLIMITED, t=plan.t).trajectory
     bx, _, _ = _bounds(float(np.max(np.diff(plan.t))))
     assert np.max(np.abs(plan.gap - (ref.x_l - ref.x))) > bx

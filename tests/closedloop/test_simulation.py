@@ -10,16 +10,15 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from mpc_acc.approach.closed_form import solve_closed_form
-from mpc_acc.approach.problem import Approach
 from mpc_acc.cli import main
 from mpc_acc.closedloop.scenario import load_scenario
 from mpc_acc.closedloop.simulation import simulate
 from mpc_acc.controllers import ControllerConfig, Observation, make_controller
 from mpc_acc.errors import InputError
+from problems import PAPER
 
 SCENARIOS = ["closed_loop_approach", "leader_brake", "stop_and_go", "sine_leader", "cut_in", "udds", "us06",
              "real_trip"]
-PAPER = Approach(v_f0=20, a_f0=0, gap0=200, v_l0=10, a_l0=0, P=6, tau_d=1.0, p=2.367)
 
 
 def _gap_error(problems_dir, dt):

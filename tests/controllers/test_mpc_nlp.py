@@ -13,8 +13,8 @@ from mpc_acc.controllers.base import ControllerConfig, Observation
 from mpc_acc.controllers.mpc_nlp import MpcNlpController, MpcNlpOptions, NlpStatus, NlpWeights, leader_prediction
 from mpc_acc.errors import ParameterError
 from mpc_acc.limits import PROFILES
+from problems import PAPER
 
-PAPER = Approach(v_f0=20.0, a_f0=0.0, gap0=200.0, v_l0=10.0, a_l0=0.0, P=6.0, tau_d=1.0, p=2.367)
 OBS0 = Observation(t=0.0, v=20.0, a=0.0, gap=200.0, v_l=10.0, a_l=0.0)
 
 

@@ -8,13 +8,12 @@ import numpy as np
 import pytest
 
 from mpc_acc.approach.closed_form import solve_closed_form
-from mpc_acc.approach.problem import Approach
 from mpc_acc.controllers.base import ControllerConfig, Observation
 from mpc_acc.controllers.mpc_qp.controller import MpcQpController, Plan
 from mpc_acc.errors import ParameterError
 from mpc_acc.limits import PROFILES
+from problems import PAPER as APPROACH
 
-APPROACH = Approach(v_f0=20, a_f0=0, gap0=200, v_l0=10, a_l0=0, P=6, tau_d=1.0, p=2.367)
 OBS0 = Observation(0.0, 20.0, 0.0, 200.0, 10.0, 0.0)
 
 

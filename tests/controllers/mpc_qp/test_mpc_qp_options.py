@@ -82,10 +82,13 @@ def test_values_are_converted_to_the_field_type():
     assert o.w_u == 2.0 and type(o.w_u) is float  # floats stay floats (bit-identical arithmetic)
 
 
-def test_foreign_keys_are_left_to_their_owners():
-    # The safety shield (make_controller) and the driver models' parameters share config.options.
-    ctrl = MpcQpController(_cfg(shield=False, gm=None, helly=None, idm=None))
+def test_shield_key_is_left_to_make_controller_and_foreign_keys_refused():
+    # The safety shield's switch shares config.options (make_controller reads it); another
+    # controller's parameters do not belong there and are refused.
+    ctrl = MpcQpController(_cfg(shield=False))
     assert ctrl.options == MpcQpOptions()
+    with pytest.raises(ParameterError, match=r"controller\.options\.gm"):
+        MpcQpController(_cfg(gm=None))
 
 
 def test_w_u_changes_the_plan():
@@ -115,4 +118,4 @@ def test_options_through_make_controller():
 def test_options_instance_is_taken_as_it_is():
     opts = MpcQpOptions(w_u=4.0)
     assert MpcQpOptions.from_mapping(opts, owner="mpc-qp") is opts
-    assert MpcQpOptions().legacy_dict()["max_iter"] == 20000.0
+    assert MpcQpOptions().to_dict()["max_iter"] == 20000

@@ -24,7 +24,7 @@ import pytest
 
 from mpc_acc.tools.regression import ARRAYS, compare_runs, run_all
 
-BASELINE = Path(__file__).parent / "data" / "regression_10s.npz"
+BASELINE = Path(__file__).parents[1] / "data" / "regression_10s.npz"
 
 
 @pytest.fixture(scope="module")

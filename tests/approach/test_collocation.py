@@ -14,6 +14,7 @@ from mpc_acc.approach.problem import Approach, load_approach
 from mpc_acc.approach.trajectory import limit_violations
 from mpc_acc.errors import InputError
 from mpc_acc.limits import PROFILES
+from problems import PAPER_UNLIMITED
 
 # The transcription is exact for a quadratic jerk (degree >= 3); what is left is
 # IPOPT's tolerance of 1e-12 on the KKT conditions, a few nm on these cases.
@@ -42,7 +43,7 @@ def test_polynomial_control_reproduces_quintic(scheme, degree, intervals):
 
 def test_degree_two_cannot_represent_quadratic_jerk():
     """With a linear jerk per interval the quintic is not in the space: errors must show."""
-    ap = Approach(v_f0=20, a_f0=0, gap0=200, v_l0=10, a_l0=0, P=6, tau_d=1, p=2.367, limits=PROFILES["none"])
+    ap = PAPER_UNLIMITED
     res = solve_collocation(ap, CollocationSettings(intervals=2, degree=2))
     e = _max_err(res, ap, np.linspace(0, ap.tf, 1001))
     assert e["jerk"] > 1e-4
