@@ -128,10 +128,6 @@ def _command(jerk: float, mode: str, ok: bool, info: dict[str, Any]) -> Command:
     cmd.__dict__.update(jerk=jerk, accel=None, mode=mode, solver_ok=ok, fallback=not ok, info=info)
     return cmd
 
-_DEFAULTS: dict[str, float] = MpcQpOptions().legacy_dict()
-"""The defaults as floats, for ``tools/bench/dompc_ref.py`` (which mirrors some of them); new code
-reads :class:`MpcQpOptions`."""
-
 
 def resolve_solver(name: str) -> tuple[str, str]:
     """Map ``config.solver`` to (backend kind ``"osqp"`` or ``"qpsolvers"``, qpsolvers name)."""
