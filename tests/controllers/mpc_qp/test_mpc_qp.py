@@ -450,3 +450,24 @@ def test_closed_form_path_matches_qp_in_closed_loop(scenario):
     # OSQP steps of either run are polished (exact) or eps_retry = 1e-6 accurate.
     assert np.max(np.abs(res.jerk_cmd - runs[0][0].jerk_cmd)) < 1e-4
     assert np.max(np.abs(res.gap - runs[0][0].gap)) < 1e-4
+
+
+def test_plans_and_commands_are_complete_frozen_dataclasses():
+    # The controller builds its Plan and Command without the dataclasses' __init__ (per-step
+    # cost); they must still carry every field and stay frozen.
+    import dataclasses
+
+    from mpc_acc.controllers.base import Command
+
+    ctrl = MpcQpController(_cfg("jis-d0801"))
+    ctrl.reset(OBS0)
+    cmd = ctrl.step(OBS0)
+    plan = ctrl.last_plan
+    assert plan is not None and set(vars(plan)) == {f.name for f in dataclasses.fields(Plan)}
+    assert set(vars(cmd)) == {f.name for f in dataclasses.fields(Command)}
+    assert Command(**vars(cmd)) == cmd  # the checked constructor accepts the same fields
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        plan.ok = False  # type: ignore[misc]
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        cmd.jerk = 0.0  # type: ignore[misc]
+    assert cmd.jerk == pytest.approx(float(plan.jerk[0])) and cmd.accel is None and not cmd.fallback
