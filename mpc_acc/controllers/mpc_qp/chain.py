@@ -16,6 +16,8 @@ from mpc_acc.controllers.mpc_qp.solution import Solution, SolvePath, SolveStatus
 
 __all__ = ["SolveChain"]
 
+_BANDED = SolveStatus.BANDED
+
 
 class SolveChain:
     """Paths tried in order on one :class:`StepData`.
@@ -39,7 +41,7 @@ class SolveChain:
                 step.advance(path.stage)
             sol = path.try_solve(step)
             if sol is not None:
-                if sol.status is SolveStatus.BANDED and self.parametric is not None:
+                if self.parametric is not None and sol.status is _BANDED:
                     self.parametric.learn(step)
                 return sol
         raise AssertionError("the last solve path always answers")  # pragma: no cover

@@ -58,6 +58,7 @@ try:  # scipy's compiled CSC mat-vec kernel (private, stable for years); see Ste
 except ImportError:  # pragma: no cover
     _csc_matvec = None
 
+_BOUNDS, _MATRICES = Stage.BOUNDS, Stage.MATRICES
 _CACHE_GRIDS = 8  # grids kept (the shrinking approach horizon makes one per step)
 _CACHE_P = 16  # P value vectors kept
 
@@ -200,9 +201,9 @@ class StepData:
 
     def advance(self, stage: Stage) -> None:
         """Build the step up to ``stage``."""
-        if self.stage < Stage.BOUNDS <= stage:
+        if self.stage < _BOUNDS <= stage:
             self._bounds()
-        if self.stage < Stage.MATRICES <= stage:
+        if self.stage < _MATRICES <= stage:
             self._matrices()
 
     def _bounds(self) -> None:

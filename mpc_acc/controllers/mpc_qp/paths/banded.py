@@ -36,7 +36,7 @@ from mpc_acc.controllers.mpc_qp.certificate import (
 from mpc_acc.controllers.mpc_qp.data import StepData
 from mpc_acc.controllers.mpc_qp.layout import QpLayout, RowKind
 from mpc_acc.controllers.mpc_qp.solution import Solution, SolveStatus, Stage
-from mpc_acc.controllers.mpc_qp.warm import ActiveSet, SolutionMemory
+from mpc_acc.controllers.mpc_qp.warm import SolutionMemory
 
 __all__ = ["BandedLayout", "BandedPath", "banded_layout"]
 
@@ -171,7 +171,6 @@ class BandedPath:
 
     def __init__(self, step: StepData, memory: SolutionMemory, max_updates: int) -> None:
         L = step.layout
-        self._step = step
         self._memory = memory
         self._max_updates = max_updates
         self.layouts = (banded_layout(L, False), banded_layout(L, True))
@@ -219,25 +218,13 @@ class BandedPath:
         return lu, piv
 
     def try_solve(self, step: StepData) -> Solution | None:
-        """The step's optimum from the banded system of its active set, or None."""
-        t0 = time.perf_counter()
-        hit = self._solve(step.T_h, step.Ax, step.Px, step.lbd, step.ubd)
-        mem = self._memory
-        if hit is None:
-            mem.active = None
-            return None
-        x, y, active = hit
-        self.hits += 1
-        z = x + step.z_ref
-        mem.record(z, y, step.t0, step.uniform)
-        mem.active = active
-        mem.stable = (step.T_h, step.Px)
-        return Solution(SolveStatus.BANDED, True, z, None, None, 0, time.perf_counter() - t0)
+        """The step's optimum from the banded system of its active set, or None.
 
-    def _solve(
-        self, key: float, Ax: FloatArray, Px: FloatArray, lb: FloatArray, ub: FloatArray
-    ) -> tuple[FloatArray, FloatArray, ActiveSet] | None:
-        """Primal, dual and active bounds of the optimum in deviation coordinates, or None."""
+        Works in deviation coordinates (``step.lbd, step.ubd``); records primal, dual and
+        active set in the memory when it answers, and forgets the active set when not.
+        """
+        t0 = time.perf_counter()
+        key, Ax, Px, lb, ub = step.T_h, step.Ax, step.Px, step.lbd, step.ubd
         mem = self._memory
         nb = self._nb
         if mem.active is not None:  # the last solution came from here: its active set
@@ -249,16 +236,18 @@ class BandedPath:
             else:
                 # An active soft row (the time-gap or set-speed rows) is outside this system.
                 if not self.representable(yp):
+                    mem.active = None
                     return None
                 lower, upper = active_from_dual(yp[self.layouts[1].bound_rows])
         tol = ROW_TOL
+        matvec = step.matvec_A
         for _ in range(1 + self._max_updates):
             act = lower | upper
             bounds = bool(act.any())
             lay = self.layouts[1] if bounds else self.layouts[0]
             fac = self.factor(lay, key, Ax, Px, act if bounds else None)
             if fac is None:
-                return None
+                break
             rhs = np.zeros(lay.M)
             rhs[lay.eq_pos] = lb[lay.eq_rows]  # the variables' rhs -q is zero: q lives on the slacks
             if bounds:
@@ -267,10 +256,10 @@ class BandedPath:
             sol, info = dgbtrs(fac[0], lay.kl, lay.ku, rhs[:, None], fac[1], overwrite_b=1)
             sol = sol[:, 0]
             if info != 0 or not math.isfinite(float(sol.sum())):
-                return None
+                break
             x = np.zeros(self._n)
             x[lay.variables] = sol[lay.var_pos]
-            below, above = row_violations(self._step.matvec_A(x), lb, ub)
+            below, above = row_violations(matvec(x), lb, ub)
             ok = feasible(below, above, tol)
             wrong = wrong_signs(sol[lay.bound_pos], lower, upper) if bounds else np.zeros(nb, dtype=bool)
             if ok and not wrong.any():
@@ -278,15 +267,21 @@ class BandedPath:
                 y[lay.rows] = sol[lay.row_pos]
                 # Slack bounds: active at zero with multiplier -slack_lin (stationarity in
                 # the slacks with zero multipliers on the time-gap and set-speed rows).
-                y[self._slack_rows] = -self._step.q[self._slack_vars]
-                return x, y, (lower, upper)
+                y[self._slack_rows] = -step.q[self._slack_vars]
+                self.hits += 1
+                z = x + step.z_ref
+                mem.record(z, y, step.t0, step.uniform)
+                mem.active = (lower, upper)
+                mem.stable = (key, Px)
+                return Solution(SolveStatus.BANDED, True, z, None, None, 0, time.perf_counter() - t0)
             soft = self._soft_on
             if max(float(below[soft].max()), float(above[soft].max())) > tol:
-                return None
+                break
             br = self.layouts[1].bound_rows
             new_lower = (lower & ~wrong) | (below[br] > tol)
             new_upper = (upper & ~wrong) | (above[br] > tol)
             if np.array_equal(new_lower, lower) and np.array_equal(new_upper, upper):
-                return None
+                break
             lower, upper = new_lower, new_upper
+        mem.active = None
         return None
