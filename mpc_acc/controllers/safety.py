@@ -37,7 +37,7 @@ from dataclasses import dataclass
 from typing import Any
 
 from mpc_acc.controllers.base import Command, Controller, Observation
-from mpc_acc.controllers.common.commands import FALLBACK_DECEL, FALLBACK_JERK, brake_jerk
+from mpc_acc.controllers.common.commands import brake_jerk, braking_jerk
 from mpc_acc.controllers.options import Options, option
 from mpc_acc.limits import LimitProfile
 
@@ -263,15 +263,12 @@ class SafetyShield(Controller):
         obs = self._tracked(obs, prev_va)
         if cmd.jerk is not None and not math.isfinite(cmd.jerk):
             # Never pass NaN on: brake at the comfort limit and count it. Always towards a_min
-            # (not commands.braking_jerk, which brakes only inside the target headway): the
-            # inner law failed, so the shield does not trust the state it left.
+            # (inside_only=False; the laws brake only inside the target headway): the inner law
+            # failed, so the shield does not trust the state it left.
             self.nan_commands += 1
-            lim = self.config.limits
-            j_lim = lim.jerk_limit_at(obs.v)
-            j_lim = j_lim if math.isfinite(j_lim) else FALLBACK_JERK
-            a_tgt = lim.a_min if math.isfinite(lim.a_min) else FALLBACK_DECEL
-            cmd = Command(jerk=brake_jerk(obs.a, a_tgt, j_lim, self.config.dt), mode="fallback", solver_ok=False,
-                          fallback=True, info=dict(cmd.info))
+            j_lim = self.config.limits.jerk_limit_at(obs.v)
+            brake = braking_jerk(obs.v, obs.a, obs.gap, obs.v_l, j_lim, self.config, inside_only=False)
+            cmd = Command(jerk=brake, mode="fallback", solver_ok=False, fallback=True, info=dict(cmd.info))
         if not obs.has_leader or cmd.jerk is None:
             return cmd
         jerk = cmd.jerk

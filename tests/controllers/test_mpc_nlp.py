@@ -10,7 +10,8 @@ import pytest
 from mpc_acc.approach.closed_form import evaluate, quintic_coefficients, solve_closed_form
 from mpc_acc.approach.problem import Approach
 from mpc_acc.controllers.base import ControllerConfig, Observation
-from mpc_acc.controllers.mpc_nlp import MpcNlpController, MpcNlpOptions, NlpStatus, NlpWeights, leader_prediction
+from mpc_acc.controllers.common.prediction import leader_prediction
+from mpc_acc.controllers.mpc_nlp import MpcNlpController, MpcNlpOptions, NlpStatus, NlpWeights
 from mpc_acc.errors import ParameterError
 from mpc_acc.limits import PROFILES
 from problems import PAPER
@@ -168,7 +169,8 @@ def test_terminal_gap_uses_exact_headway() -> None:
 
 
 def test_leader_prediction_stops_at_zero() -> None:
-    x, v, a = leader_prediction(10.0, 4.0, -2.0, np.array([0.0, 1.0, 2.0, 5.0]))
+    # mpc-nlp's prediction: positions from the follower's (x0 = gap), no acceleration cap.
+    x, v, a = leader_prediction(4.0, -2.0, np.array([0.0, 1.0, 2.0, 5.0]), x0=10.0)
     np.testing.assert_allclose(v, [4.0, 2.0, 0.0, 0.0])
     np.testing.assert_allclose(a, [-2.0, -2.0, 0.0, 0.0])
     np.testing.assert_allclose(x, [10.0, 13.0, 14.0, 14.0])
@@ -178,13 +180,11 @@ def test_leader_stop_on_a_summed_stage_end_counts_as_stopped() -> None:
     # Ten 0.1 s stages sum to 0.9999999999999999 s, just below a 1 s stop: that stage end
     # must read "stopped" (v = a = 0), as in mpc-qp's prediction and do-mpc's reference,
     # not "still braking at v = 0" (a = a_l), whatever way the sum rounded.
-    from mpc_acc.controllers.mpc_qp import leader_prediction as qp_prediction
-
     tk = np.concatenate(([0.0], np.cumsum(np.full(10, 0.1))))
     assert tk[-1] < 1.0
-    x, v, a = leader_prediction(0.0, 2.0, -2.0, tk)
+    x, v, a = leader_prediction(2.0, -2.0, tk, x0=0.0)
     assert v[-1] == 0.0 and a[-1] == 0.0 and a[-2] == -2.0
-    xq, vq, aq = qp_prediction(2.0, -2.0, tk)
+    xq, vq, aq = leader_prediction(2.0, -2.0, tk, t_accel=3.0)  # mpc-qp's
     np.testing.assert_array_equal(a, aq)
     np.testing.assert_allclose(v, vq, atol=1e-15)
     np.testing.assert_allclose(x, xq, atol=1e-15)

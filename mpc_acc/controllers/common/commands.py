@@ -33,10 +33,34 @@ def brake_jerk(a: float, a_target: float, j_max: float, dt: float) -> float:
     return min(max((a_target - a) / dt, -j_max), j_max)
 
 
-def braking_jerk(v: float, a: float, gap: float, v_l: float, jl: float, config: ControllerConfig) -> float:
-    """The bounded braking law: towards ``a_min`` at the jerk limit inside the target headway, else towards 0."""
+def braking_jerk(v: float, a: float, gap: float, v_l: float, jl: float, config: ControllerConfig,
+                 no_limit_jerk: float = FALLBACK_JERK, inside_only: bool = True) -> float:
+    """The braking law: towards ``a_min`` at the jerk limit inside the target headway, else towards 0.
+
+    The laws' last resort when no plan is left (mpc-qp, mpc-nlp, do-mpc) and the
+    shield's answer to a non-finite command.
+
+    Parameters
+    ----------
+    v, a : float
+        Follower speed [m/s] and acceleration [m/s^2], finite.
+    gap, v_l : float
+        Gap [m] (``inf``: no leader) and leader speed [m/s].
+    jl : float
+        Jerk limit at ``v`` [m/s^3].
+    config : ControllerConfig
+        Limits, ``dt`` and the Eq. 12 headway.
+    no_limit_jerk : float, optional
+        Jerk used when ``jl`` is not finite [m/s^3] (mpc-qp, do-mpc and the
+        shield: :data:`FALLBACK_JERK`; mpc-nlp: ``inf``, its law is then bounded
+        only by its clip). Without a finite ``a_min`` the target is :data:`FALLBACK_DECEL`.
+    inside_only : bool, optional
+        Brake towards ``a_min`` only when ``gap < S(v, v_l)`` (else towards
+        ``a = 0``); False: always (the shield, which no longer trusts the state
+        its inner law left).
+    """
     lim = config.limits
-    jl = jl if math.isfinite(jl) else FALLBACK_JERK
+    jl = jl if math.isfinite(jl) else no_limit_jerk
     a_min = lim.a_min if math.isfinite(lim.a_min) else FALLBACK_DECEL
-    below = math.isfinite(gap) and gap < config.headway(v, v_l)
+    below = not inside_only or (math.isfinite(gap) and gap < config.headway(v, v_l))
     return brake_jerk(a, a_min if below else 0.0, jl, config.dt)

@@ -7,7 +7,8 @@ while closing in (``dv > 0``) from outside the target headway (``L > 0``)::
     t_rem = reaching_time(v - v_l, gap - S_eq, p=2.367, t_max=60.0)   # 0: none
     T_h = horizon_length(t_rem, N, dt)               # max(t_rem, N dt)
     hs = stage_lengths(T_h, N, dt)                   # dt, then N - 1 equal stages
-    tk = stage_times(hs)                             # [0, cumsum(hs)]
+    tk = stage_times(hs)                             # [0, cumsum(hs)] (mpc-nlp: t_end=T_h)
+    post = tracked_stages(tk, t_rem)                 # stages ending at or after the arrival
     k_g, k_v, k_a = terminal_stiffness(T_h, gain)    # gain * (720/T^5, 192/T^3, 9/T)
 """
 
@@ -19,7 +20,7 @@ import numpy as np
 import numpy.typing as npt
 
 __all__ = ["ARRIVAL_TOL", "horizon_length", "reaching_time", "stage_lengths", "stage_times", "terminal_stiffness",
-           "untracked_stages"]
+           "tracked_stages", "untracked_stages"]
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -106,6 +107,22 @@ def untracked_stages(tk: FloatArray, t_rem: float) -> int:
         Remaining time to the arrival [s]; 0 or less: every stage is tracked.
     """
     return int(np.count_nonzero(tk[1:] < t_rem - ARRIVAL_TOL)) if t_rem > 0.0 else 0
+
+
+def tracked_stages(tk: FloatArray, t_rem: float) -> npt.NDArray[np.bool_]:
+    """Which stages end at or after the arrival ``t_rem`` (tracked), within :data:`ARRIVAL_TOL`, shape (N,).
+
+    The complement of :func:`untracked_stages` (whose count it gives as ``N -
+    sum``): ``tk[1:] >= t_rem - ARRIVAL_TOL``; with ``t_rem <= 0`` every stage.
+
+    Parameters
+    ----------
+    tk : ndarray, shape (N+1,)
+        Stage-end times, increasing, ``tk[0] = 0`` [s].
+    t_rem : float
+        Remaining time to the arrival [s].
+    """
+    return tk[1:] >= t_rem - ARRIVAL_TOL
 
 
 def terminal_stiffness(T: float, gain: float = 1.0) -> tuple[float, float, float]:

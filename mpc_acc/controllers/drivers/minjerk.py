@@ -34,6 +34,16 @@ makes the hand-over continuous.
 
 The command is clipped to the jerk limit and to what keeps the acceleration
 within the limits after one step; the clip is counted (``self.clipped``).
+
+Shared parts
+------------
+The headway (:func:`~mpc_acc.controllers.common.headway.target_headway`), the
+leader prediction (:func:`~mpc_acc.controllers.common.prediction.leader_state`
+with ``stop_test="speed"``: its end point as this law always computed it) and
+the engagement rule (:class:`~mpc_acc.controllers.common.engagement.Engagement`:
+any closing speed above :data:`ENGAGE_DV`, no cap on the reaching time, no new
+approach after an arrival until the leader leaves the prediction) are the laws'
+common ones, as is the clip.
 """
 
 from __future__ import annotations
@@ -44,17 +54,15 @@ from dataclasses import dataclass
 from mpc_acc.approach.closed_form import evaluate, quintic_coefficients, quintic_leading
 from mpc_acc.controllers.base import Command, Controller, ControllerConfig, Observation
 from mpc_acc.controllers.common.commands import clip_jerk
+from mpc_acc.controllers.common.engagement import Engagement
+from mpc_acc.controllers.common.headway import target_headway
+from mpc_acc.controllers.common.prediction import leader_state
 from mpc_acc.controllers.options import Options, option
 
-__all__ = ["MinJerkController", "leader_prediction"]
+__all__ = ["ENGAGE_DV", "MinJerkController"]
 
-
-def leader_prediction(v_l: float, a_l: float, t: float) -> tuple[float, float, float]:
-    """Leader displacement, speed and acceleration after ``t`` with constant ``a_l``, stopping at 0."""
-    if a_l < 0.0 and v_l + a_l * t < 0.0:
-        t_stop = v_l / -a_l
-        return v_l * t_stop / 2.0, 0.0, 0.0
-    return v_l * t + 0.5 * a_l * t * t, v_l + a_l * t, a_l
+ENGAGE_DV = 1e-9  # [m/s]
+"""Closing speed an approach needs: any that is not rounding noise (mpc-qp and mpc-nlp: 0.5 m/s)."""
 
 
 def _quintic_accel(v0: float, a0: float, xT: float, vT: float, aT: float, T: float, t: float) -> float:
@@ -110,20 +118,28 @@ class MinJerkController(Controller):
         self.failures = 0
         self.fallbacks = 0
         self.clipped = 0
-        self._t_arr: float | None = None
+        self._hw = (config.P, config.tau_d, config.d, config.d_l)
+        # The horizon is capped at max_time, not the reaching time (t_max = inf).
+        self._engagement = Engagement(config.p, math.inf, ENGAGE_DV, replan=config.arrival == "replan",
+                                      replan_dv=ENGAGE_DV, after_arrival=False)
         self._a_l_eng = 0.0
         self._prev: tuple[float, float, float] | None = None
 
+    @property
+    def t_arrival(self) -> float | None:
+        """The planned arrival time of the engaged approach [s] (``arrival = "fixed"``), or None."""
+        return self._engagement.t_arrival if self.config.arrival == "fixed" else None
+
     def reset(self, obs: Observation) -> None:
         """Forget the planned arrival."""
-        self._t_arr = None
+        self._engagement.reset()
         self._prev = None
         self.failures = self.fallbacks = self.clipped = 0
 
     def _changed(self, obs: Observation) -> bool:
         """Whether the leader left the prediction made at engagement (a new braking, a cut-in)."""
         prev, self._prev = self._prev, (obs.gap, obs.v, obs.v_l)
-        if self._t_arr is None:
+        if self._engagement.t_arrival is None:
             return False
         if abs(obs.a_l - self._a_l_eng) > 0.3:
             return True
@@ -133,30 +149,29 @@ class MinJerkController(Controller):
         return abs(obs.gap - expected) > 1.0
 
     def _remaining(self, obs: Observation, L: float, dv: float) -> float:
-        c = self.config
-        law = c.p * L / dv if (dv > 1e-9 and L > 0.0) else math.inf
-        if c.arrival == "fixed":
+        eng = self._engagement
+        if not eng.replan:
             if self._changed(obs):
-                self._t_arr = None  # the prediction made at engagement no longer holds
-            if self._t_arr is None and math.isfinite(law):
-                self._t_arr = obs.t + law
+                eng.reset()  # the prediction made at engagement no longer holds
+            engaged = eng.t_arrival is not None
+            rem = eng.update(obs.t, dv, L)
+            if not engaged and eng.t_arrival is not None:
                 self._a_l_eng = obs.a_l
-            rem = self._t_arr - obs.t if self._t_arr is not None else math.inf
         else:
-            rem = law
-        if rem < c.dt or not math.isfinite(rem):
-            # Arrived, or no reaching time: regulate over a receding horizon.
+            rem = eng.update(obs.t, dv, L)
+        if rem < self.config.dt or not math.isfinite(rem):
+            # Arrived, or no reaching time (0): regulate over a receding horizon.
             rem = self.t_reg
         return min(rem, self.t_max)
 
     def plan_follow(self, obs: Observation) -> tuple[float, float]:
         """Mean jerk over the next step of the following quintic, and its horizon [s]."""
-        c = self.config
-        L = obs.gap - c.headway(obs.v_l, obs.v_l)
+        P, tau_d, d, d_l = self._hw
+        L = obs.gap - target_headway(obs.v_l, obs.v_l, P, tau_d, d, d_l)
         T = self._remaining(obs, L, obs.v - obs.v_l)
-        dx_l, vT, aT = leader_prediction(obs.v_l, obs.a_l, T)
-        xT = obs.gap + dx_l - c.headway(vT, vT)
-        h = min(c.dt, T)
+        dx_l, vT, aT = leader_state(obs.v_l, obs.a_l, T, stop_test="speed")
+        xT = obs.gap + dx_l - target_headway(vT, vT, P, tau_d, d, d_l)
+        h = min(self.config.dt, T)
         try:
             a_next = _quintic_accel(float(obs.v), float(obs.a), float(xT), float(vT), float(aT), float(T), float(h))
         except (ZeroDivisionError, OverflowError):  # numpy's inf/NaN semantics
@@ -195,6 +210,7 @@ class MinJerkController(Controller):
         cmd = clip_jerk(jerk, a, lim.jerk_limit_at(v), c) if math.isfinite(jerk) else 0.0
         if cmd != jerk:
             self.clipped += 1
-        if self._t_arr is not None:
-            info["t_arrival"] = self._t_arr
+        t_arr = self.t_arrival
+        if t_arr is not None:
+            info["t_arrival"] = t_arr
         return Command(jerk=cmd, mode=mode, info=info)

@@ -44,11 +44,13 @@ slack only keeps the NLP feasible from a state that already violates it.
 
 Modules
 -------
+The leader prediction, the reaching time, stage grid and terminal stiffness, the
+engagement rule, the memory of a missing leader and the braking law and clip are
+the laws' shared ones (:mod:`mpc_acc.controllers.common`); mpc-nlp's own:
+
 :mod:`.options`        the typed options (:class:`MpcNlpOptions`) and :class:`NlpWeights`
-:mod:`.horizon`        engagement, reaching time, stage grid, terminal weights
-:mod:`.leader`         leader prediction and the memory of a missing leader
 :mod:`.transcription`  the NLP in CasADi and its IPOPT instances, built once (the CasADi import)
-:mod:`.stepdata`       per step: parameters, variable bounds, warm-start guess
+:mod:`.stepdata`       per step: parameters, variable bounds, warm-start guess, terminal gain
 :mod:`.status`         the IPOPT calls, the warm start retried cold, :class:`NlpStatus`
 :mod:`.plan`           :class:`Plan`, one open-loop solution
 :mod:`.controller`     :class:`MpcNlpController`: the step, the modes and the fallback
@@ -64,18 +66,14 @@ from typing import TYPE_CHECKING, Any
 
 if TYPE_CHECKING:
     from mpc_acc.controllers.mpc_nlp.controller import MpcNlpController
-    from mpc_acc.controllers.mpc_nlp.leader import LeaderStatus, leader_prediction
     from mpc_acc.controllers.mpc_nlp.options import MpcNlpOptions, NlpWeights
     from mpc_acc.controllers.mpc_nlp.plan import Plan
     from mpc_acc.controllers.mpc_nlp.status import NlpStatus
 
-__all__ = ["LeaderStatus", "MpcNlpController", "MpcNlpOptions", "NlpStatus", "NlpWeights", "Plan",
-           "leader_prediction"]
+__all__ = ["MpcNlpController", "MpcNlpOptions", "NlpStatus", "NlpWeights", "Plan"]
 
 _WHERE = {
     "MpcNlpController": "controller",
-    "LeaderStatus": "leader",
-    "leader_prediction": "leader",
     "MpcNlpOptions": "options",
     "NlpWeights": "options",
     "Plan": "plan",

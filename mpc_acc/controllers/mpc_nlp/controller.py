@@ -1,20 +1,28 @@
 """The mpc-nlp controller: each step plans on the NLP built once, else falls back safely.
 
-The step composes the package's parts: the leader memory
-(:mod:`~mpc_acc.controllers.mpc_nlp.leader`) gives the observation to plan
-on, the engagement (:mod:`~mpc_acc.controllers.mpc_nlp.horizon`) the time left
-to the arrival, the step data (:mod:`~mpc_acc.controllers.mpc_nlp.stepdata`)
+The step composes the package's parts with the laws' shared ones: the leader
+memory (:class:`~mpc_acc.controllers.common.memory.LeaderMemory`) gives the
+leader to plan on, the engagement rule
+(:class:`~mpc_acc.controllers.common.engagement.Engagement`) the time left to
+the arrival, the step data (:mod:`~mpc_acc.controllers.mpc_nlp.stepdata`)
 the parameters, bounds and warm start of the NLP
 (:mod:`~mpc_acc.controllers.mpc_nlp.transcription`), solved by IPOPT
 (:mod:`~mpc_acc.controllers.mpc_nlp.status`).
 
 Modes
 -----
-* leader in range (seen or held): ``"follow"``, the time-scaled approach or
-  regulation to the target state.
-* no leader: ``"cruise"`` towards ``v_set``; the engagement is reset.
-* leader lost (missing longer than ``hold_steps``): ``"cruise"`` towards
-  ``min(v_set, v)``, so that it never speeds up towards a leader it cannot see.
+* leader in range (``"leader"`` or ``"held"``): ``"follow"``, the time-scaled
+  approach or regulation to the target state.
+* no leader (``"free"``): ``"cruise"`` towards ``v_set``; the engagement is reset.
+* leader lost (``"lost"``: missing longer than ``hold_steps``, or held beyond
+  the detection range): ``"cruise"`` towards ``min(v_set, v)``, so that it
+  never speeds up towards a leader it cannot see.
+
+The memory's odometry includes the commanded jerk (``odometer="jerk"``) and
+never treats a long observation interval as a restart; the engagement needs
+``dv > engage_dv`` also when replanning and drops a pending arrival inside the
+target headway. Both are the memory's and the rule's parameters (see their
+modules for how mpc-qp differs).
 
 Fallback
 --------
@@ -39,9 +47,10 @@ import numpy as np
 import numpy.typing as npt
 
 from mpc_acc.controllers.base import Command, Controller, ControllerConfig, Observation
-from mpc_acc.controllers.common.commands import FALLBACK_DECEL, brake_jerk, clip_jerk
-from mpc_acc.controllers.mpc_nlp.horizon import reaching_time, remaining_time
-from mpc_acc.controllers.mpc_nlp.leader import LeaderMemory, LeaderStatus
+from mpc_acc.controllers.common.commands import braking_jerk, clip_jerk
+from mpc_acc.controllers.common.engagement import Engagement
+from mpc_acc.controllers.common.horizon import reaching_time
+from mpc_acc.controllers.common.memory import LeaderMemory, LeaderStatus
 from mpc_acc.controllers.mpc_nlp.options import MpcNlpOptions, NlpWeights
 from mpc_acc.controllers.mpc_nlp.plan import Plan
 from mpc_acc.controllers.mpc_nlp.status import NlpStatus, solve_warm_then_cold
@@ -98,7 +107,11 @@ class MpcNlpController(Controller):
                 raise ParameterError(f"controller.{name} = {val!r} out of range (allowed: > 0 m/s^2)")
         self._nlp = NlpTranscription(config, self.options)
         self._data = StepData(self._nlp, config, self.options)
-        self._leader = LeaderMemory(self.options.hold_steps, config.detection_range)
+        o = self.options
+        self._leader = LeaderMemory(o.hold_steps, config.detection_range, config.dt, odometer="jerk",
+                                    restart_steps=math.inf, beyond_range=LeaderStatus.LOST)
+        self._engagement = Engagement(config.p, o.t_arrival_max, o.engage_dv, replan=config.arrival == "replan",
+                                      replan_dv=o.engage_dv, drop_inside=True)
         self.reset(Observation(t=0.0, v=0.0, a=0.0, gap=math.inf, v_l=0.0, a_l=0.0))
 
     @property
@@ -114,7 +127,7 @@ class MpcNlpController(Controller):
     @property
     def t_arrival(self) -> float | None:
         """The planned arrival time of the engaged approach [s], or None."""
-        return self._t_arr
+        return self._engagement.t_arrival
 
     # -- public API -------------------------------------------------------------
     def reset(self, obs: Observation) -> None:
@@ -123,8 +136,9 @@ class MpcNlpController(Controller):
         self.fallbacks = 0
         self.retries = 0
         self.last_plan: Plan | None = None
-        self._t_arr: float | None = None
+        self._engagement.reset()
         self._plan_step = 0  # steps since last_plan was made
+        self._last_jerk = 0.0  # commanded over the last step (the memory's odometry)
         self._leader.reset()
 
     def plan(self, obs: Observation, t_rem: float | None = None) -> Plan:
@@ -147,14 +161,17 @@ class MpcNlpController(Controller):
         -------
         Plan
         """
-        mode = "follow" if obs.has_leader and obs.gap <= self.config.detection_range else "cruise"
+        cfg = self.config
+        mode = "follow" if obs.has_leader and obs.gap <= cfg.detection_range else "cruise"
         if t_rem is None:
+            t_arr = self._engagement.t_arrival
             if mode != "follow":
                 t_rem = 0.0
-            elif self._t_arr is not None:
-                t_rem = max(self._t_arr - obs.t, 0.0)
+            elif t_arr is not None:
+                t_rem = max(t_arr - obs.t, 0.0)
             else:
-                t_rem = reaching_time(self.config, obs, self.options.t_arrival_max)
+                L = obs.gap - cfg.headway(obs.v_l, obs.v_l)
+                t_rem = reaching_time(obs.v - obs.v_l, L, cfg.p, self.options.t_arrival_max)
         return self._solve(obs, mode, max(float(t_rem), 0.0), self.config.v_set, warm=False)
 
     def step(self, obs: Observation) -> Command:
@@ -171,26 +188,30 @@ class MpcNlpController(Controller):
         0.031 m/s against the quintic at N = 50, versus 0.002 m / 0.0005 m/s).
         """
         cfg, o = self.config, self.options
-        self._leader.advance(obs)
         if not (math.isfinite(obs.v) and math.isfinite(obs.a) and math.isfinite(obs.t)):
-            # Without the own state nothing can be planned: hold the acceleration.
+            # Without the own state nothing can be planned: hold the acceleration. The odometry
+            # still moves on; the leader is not classified (no step of the memory's count).
+            self._leader.advance(obs, self._last_jerk)
             self.failures += 1
             return self._finish(obs, self._fallback_cmd(obs, None, NlpStatus.OWN_STATE_NOT_FINITE.value))
 
-        eff, leader = self._leader.observe(obs)
+        leader, gap, v_l, a_l = self._leader.observe(obs, self._last_jerk)
+        eng = self._engagement
         v_set = cfg.v_set
-        if leader == LeaderStatus.NONE:
+        eff = obs  # the observation to plan on
+        t_rem = 0.0
+        if leader is LeaderStatus.FREE:
             mode = "cruise"
-            self._t_arr = None
-        elif leader == LeaderStatus.LOST:
+            eng.reset()
+        elif leader is LeaderStatus.LOST:
             mode = "cruise"
-            self._t_arr = None
+            eng.reset()
             v_set = min(cfg.v_set, max(obs.v, 0.0))  # cautious: never speed up blind
         else:
             mode = "follow"
-        t_rem = 0.0
-        if mode == "follow":
-            t_rem, self._t_arr = remaining_time(cfg, eff, self._t_arr, o.engage_dv, o.t_arrival_max)
+            if leader is LeaderStatus.HELD:
+                eff = Observation(t=obs.t, v=obs.v, a=obs.a, gap=gap, v_l=v_l, a_l=a_l)
+            t_rem = eng.update(obs.t, eff.v - eff.v_l, eff.gap - cfg.headway(eff.v_l, eff.v_l))
         plan = self._solve(eff, mode, t_rem, v_set, warm=self.last_plan is not None)
         if plan.retried:
             self.retries += 1
@@ -198,7 +219,7 @@ class MpcNlpController(Controller):
             "solve_time_s": plan.solve_time_s,
             "status": plan.status,
             "iterations": plan.iterations,
-            "t_arrival": self._t_arr,
+            "t_arrival": eng.t_arrival,
             "t_rem": t_rem,
             "h": plan.h,
             "leader": leader.value,
@@ -219,7 +240,7 @@ class MpcNlpController(Controller):
 
     # -- internals --------------------------------------------------------------
     def _finish(self, obs: Observation, cmd: Command) -> Command:
-        self._leader.commanded(obs, cmd.jerk)
+        self._last_jerk = float(cmd.jerk) if cmd.jerk is not None else 0.0
         self._plan_step += 1
         return cmd
 
@@ -242,7 +263,7 @@ class MpcNlpController(Controller):
         info.setdefault("solve_time_s", 0.0)
         info.setdefault("status", why)
         info.setdefault("iterations", -1)
-        info.setdefault("t_arrival", self._t_arr)
+        info.setdefault("t_arrival", self._engagement.t_arrival)
         plan = self.last_plan
         # The previous plan only while the follower is not inside the target headway: a plan
         # made before the leader braked keeps coasting into it (measured on leader_brake:
@@ -253,16 +274,12 @@ class MpcNlpController(Controller):
             u = plan.state_at(obs.t)[3]
             info["fallback_kind"] = "previous_plan"
         else:
-            lim = self.config.limits
             a = obs.a if math.isfinite(obs.a) else 0.0
             v = obs.v if math.isfinite(obs.v) else 0.0
-            close = obs.has_leader and obs.gap < self.config.headway(v, obs.v_l)
-            a_target = lim.a_min if close else 0.0
-            if not math.isfinite(a_target):
-                a_target = FALLBACK_DECEL  # no limit profile: brake at a typical comfortable maximum
-            # Not commands.braking_jerk: without a finite jerk limit this law is unbounded
-            # (braking_jerk substitutes FALLBACK_JERK).
-            u = brake_jerk(a, a_target, self._jerk_limit(v), self.config.dt)
+            # Without a finite jerk limit mpc-nlp's braking law is unbounded (no_limit_jerk = inf;
+            # the clip below then bounds it by the reachable accelerations only).
+            gap = obs.gap if obs.has_leader else math.inf
+            u = braking_jerk(v, a, gap, obs.v_l, self._jerk_limit(v), self.config, no_limit_jerk=math.inf)
             info["fallback_kind"] = "braking_law"
         u = self._clip(u, obs)
         return Command(jerk=u, mode="fallback", solver_ok=False, fallback=True, info=info)

@@ -35,7 +35,7 @@ class Plan:
         Length of the stages after the first [s] (``T_h / N`` with uniform stages).
     hs : ndarray, shape (N,)
         Length of every stage [s]: ``dt`` first, then ``h`` (see
-        :func:`~mpc_acc.controllers.mpc_nlp.horizon.stage_lengths`).
+        :func:`~mpc_acc.controllers.common.horizon.stage_lengths`).
     t_rem : float
         Remaining time to the planned arrival [s] (0 when regulating).
     mode : str

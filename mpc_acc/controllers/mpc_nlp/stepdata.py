@@ -16,20 +16,33 @@ import numpy as np
 import numpy.typing as npt
 
 from mpc_acc.controllers.base import ControllerConfig, Observation
-from mpc_acc.controllers.mpc_nlp.horizon import (
-    stage_end_times,
+from mpc_acc.controllers.common.horizon import (
+    horizon_length,
     stage_lengths,
-    terminal_gain,
-    terminal_weights,
+    stage_times,
+    terminal_stiffness,
+    tracked_stages,
 )
-from mpc_acc.controllers.mpc_nlp.leader import leader_prediction
+from mpc_acc.controllers.common.prediction import leader_prediction
 from mpc_acc.controllers.mpc_nlp.options import MpcNlpOptions
 from mpc_acc.controllers.mpc_nlp.plan import Plan, eval_plan
 from mpc_acc.controllers.mpc_nlp.transcription import NlpTranscription
 
-__all__ = ["StepData", "StepParams"]
+__all__ = ["StepData", "StepParams", "terminal_gain"]
 
 FloatArray = npt.NDArray[np.float64]
+
+
+def terminal_gain(gain_approach: float, gain_regulation: float, t_rem: float, t_h: float) -> float:
+    """Gain of the terminal weights: the approach gain when the arrival is the horizon end.
+
+    The geometric blend ``gain_regulation * (gain_approach / gain_regulation)
+    ** (T_rem / T_h)`` goes from the regulation gain (``T_rem = 0``) to the
+    approach gain (``T_rem >= T_h``), continuous as the arrival moves into
+    the horizon (mpc-qp switches instead, on whether any stage is untracked).
+    """
+    frac = min(t_rem / t_h, 1.0)
+    return gain_regulation * (gain_approach / gain_regulation) ** frac
 
 
 class StepParams(NamedTuple):
@@ -71,16 +84,17 @@ class StepData:
         """Parameter vector, stage lengths, stage-end times and the leader prediction."""
         cfg, o, sl = self.config, self.options, self.nlp.slices
         n = cfg.horizon
-        t_h = max(t_rem, n * cfg.dt) if mode == "follow" else n * cfg.dt
+        t_h = horizon_length(t_rem, n, cfg.dt) if mode == "follow" else n * cfg.dt
         hs = stage_lengths(t_h, n, cfg.dt, o.uniform_stages)
-        tk = stage_end_times(hs, t_h)
+        tk = stage_times(hs, t_end=t_h)  # the last time exactly T_h (mpc-qp keeps the sum)
         par = np.zeros(self.nlp.n_par)
         par[sl["init"]] = [max(obs.v, 0.0), obs.a]
         par[sl["hs"]] = hs
         par[sl["vset"]] = v_set
         if mode == "follow":
-            xl, vl, al = leader_prediction(obs.gap, obs.v_l, obs.a_l, tk)
-            post = (tk[1:] >= t_rem - 1e-9).astype(float)  # the stages after the planned arrival
+            # No cap on the leader's acceleration phase (mpc-qp: 3 s); positions from the follower's.
+            xl, vl, al = leader_prediction(obs.v_l, obs.a_l, tk, x0=obs.gap)
+            post = tracked_stages(tk, t_rem).astype(float)  # the stages after the planned arrival
             par[sl["xl"]] = xl
             par[sl["vl"]] = vl
             par[sl["rv"]] = vl[1:]
@@ -88,7 +102,7 @@ class StepData:
             ws = post * o.w_gap * hs
             wv = post * o.w_v * hs
             wa = post * o.w_a * hs
-            ks, kv, ka = terminal_weights(terminal_gain(o.terminal_gain, o.terminal_gain_reg, t_rem, t_h), t_h)
+            ks, kv, ka = terminal_stiffness(t_h, terminal_gain(o.terminal_gain, o.terminal_gain_reg, t_rem, t_h))
             ws[-1] += ks
             wv[-1] += kv
             wa[-1] += ka

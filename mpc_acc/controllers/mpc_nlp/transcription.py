@@ -51,6 +51,7 @@ import numpy as np
 import numpy.typing as npt
 
 from mpc_acc.controllers.base import ControllerConfig
+from mpc_acc.controllers.common.headway import Headway
 from mpc_acc.controllers.mpc_nlp.options import MpcNlpOptions
 
 __all__ = ["NlpTranscription"]
@@ -153,7 +154,6 @@ class NlpTranscription:
         lim = config.limits
         n = config.horizon
         o = options
-        c_d, c_dl = 0.5 / config.d, 0.5 / config.d_l
         self.transcription = o.transcription
         self.n = n
         self.nx = 3 * (n + 1)
@@ -216,7 +216,7 @@ class NlpTranscription:
         gap = xl - X[0, :].T
         vv = X[1, :].T
         aa = X[2, :].T
-        headway = config.P + config.tau_d * vv + c_d * vv**2 - c_dl * vl**2
+        headway = Headway.from_config(config).polynomial(vv, vl)  # exact Eq. 12, quadratic in v
         e_s = (gap - headway)[1:]
         e_v = vv[1:] - rv
         e_a = aa[1:] - ra

@@ -18,11 +18,12 @@ zero-order-hold triple-integrator step over ``h = dt``::
 
 The time-varying parameters of stage ``k`` carry the leader prediction (its
 displacement ``dx_l`` over the stage, ``v_l`` and ``a_l`` at the stage end,
-from :func:`~mpc_acc.controllers.mpc_qp.controller.leader_prediction` with mpc-qp's
+from :func:`~mpc_acc.controllers.common.prediction.leader_prediction` with mpc-qp's
 ``leader_accel_time``), the tracking weights, the acceleration and jerk
 bounds and ``v_set``. The stage lengths and stage-end times are the mirrored
-controller's own floating-point grid (first stage ``dt``, the others
-``(N dt - dt)/(N - 1)``, times their cumulative sum; mpc-nlp sets the last
+controller's own floating-point grid
+(:func:`~mpc_acc.controllers.common.horizon.stage_lengths` over ``N dt`` and
+:func:`~mpc_acc.controllers.common.horizon.stage_times`; mpc-nlp sets the last
 time to ``N dt`` exactly, mpc-qp does not), because the prediction is
 discontinuous where a braking leader stops and that stop falls on a stage
 end every step of its last ``N dt`` of braking at 10 Hz: with times 1e-16 s
@@ -41,12 +42,16 @@ Cost (per stage, ``k = 0..N-1``)::
     + slack_lin (s_tg + s_v) + slack_quad (s_tg^2 + s_v^2)
 
 plus at the last stage ``terminal_gain_reg`` times the minimum-jerk stiffness
-``720/T^5, 192/T^3, 9/T`` (``T = N dt``) on the same three errors. The gap
-error ``e_g`` is ``gap - S`` with, by default (``headway = "tangent"``),
-mpc-qp's linearisation of Eq. 12: the tangent at ``v = v_l`` with the slope
+``720/T^5, 192/T^3, 9/T`` (``T = N dt``,
+:func:`~mpc_acc.controllers.common.horizon.terminal_stiffness`) on the same
+three errors. The gap error ``e_g`` is ``gap - S`` with, by default
+(``headway = "tangent"``), mpc-qp's linearisation of Eq. 12: the tangent at
+``v = v_l`` through mpc-qp's target gap
+(:meth:`~mpc_acc.controllers.common.headway.Headway.equilibrium`) with the slope
 ``tau_d + v_q / d`` of the leader speed rounded to ``slope_speed_step``, so
 the problem is *the same QP*; ``headway = "exact"`` keeps
-``S(v, v_l) = P + tau_d v + v^2/(2d) - v_l^2/(2 d_l)`` (the NLP of mpc-nlp).
+``S(v, v_l) = P + tau_d v + v^2/(2d) - v_l^2/(2 d_l)``
+(:func:`~mpc_acc.controllers.common.headway.target_headway`, the NLP of mpc-nlp).
 In free cruise (no leader in range) the gap is untracked and ``v`` tracks
 ``v_set`` with ``w_cruise_v``/``w_cruise_a``.
 
@@ -89,7 +94,9 @@ import numpy.typing as npt
 
 from mpc_acc.controllers.base import Command, Controller, ControllerConfig, Observation
 from mpc_acc.controllers.common.commands import braking_jerk, clip_jerk
-from mpc_acc.controllers.mpc_qp import leader_prediction
+from mpc_acc.controllers.common.headway import Headway, target_headway
+from mpc_acc.controllers.common.horizon import horizon_length, stage_lengths, stage_times, terminal_stiffness
+from mpc_acc.controllers.common.prediction import leader_prediction
 from mpc_acc.errors import ParameterError
 
 __all__ = ["DoMpcController", "import_do_mpc", "mpc_qp_defaults"]
@@ -246,7 +253,7 @@ class DoMpcController(Controller):
         a_n = a + u * h
 
         if o["headway"] == "exact":
-            S = cfg.P + cfg.tau_d * v_n + v_n**2 / (2.0 * cfg.d) - p["vl"] ** 2 / (2.0 * cfg.d_l)
+            S = target_headway(v_n, p["vl"], cfg.P, cfg.tau_d, cfg.d, cfg.d_l)
         else:
             S = p["sref"] + p["slope"] * (v_n - p["vl"])
         e_g = gap_n - S
@@ -293,8 +300,8 @@ class DoMpcController(Controller):
         ft = self._tvp.f
         self._itvp = {name: np.asarray(ft["_tvp", :N, name], dtype=np.intp) for name in _TVP}
         self._tvp_vals = np.zeros(self._tvp.shape[0])
-        # The stage grid exactly as the mirrored controller builds it in regulation mode (its
-        # _stage_lengths over T_h = N dt, then a cumulative sum; mpc-nlp then sets the last
+        # The stage grid exactly as the mirrored controller builds it in regulation mode (the
+        # common stage_lengths over T_h = N dt, then a cumulative sum; mpc-nlp then sets the last
         # time to T_h exactly, mpc-qp keeps the sum), not h * arange(N + 1): they differ by
         # rounding (1e-16 s), and the leader prediction is discontinuous in time where a
         # braking leader stops (its acceleration a_l jumps to 0 at t_stop). When t_stop falls
@@ -304,11 +311,11 @@ class DoMpcController(Controller):
         # 0.9999999999999999), a first-jerk difference of 1.2 m/s^3 against mpc-qp and 5e-3
         # m/s^2 in the closed-loop min_accel; with mpc-qp's grid against mpc-nlp, 0.73 m/s^3
         # and 1.7e-2 m/s^2.
-        self._hs: FloatArray = np.full(N, (N * h - h) / (N - 1))
-        self._hs[0] = h
-        self._tk: FloatArray = np.concatenate(([0.0], np.cumsum(self._hs)))
-        if o["grid"] == "mpc-nlp":
-            self._tk[-1] = N * h
+        T_h = horizon_length(0.0, N, h)
+        self._T = T_h
+        self._hs: FloatArray = stage_lengths(T_h, N, h)
+        self._tk: FloatArray = stage_times(self._hs, t_end=T_h if o["grid"] == "mpc-nlp" else None)
+        self._hw = Headway.from_config(cfg)
 
     # -------------------------------------------------------------- interface
 
@@ -345,16 +352,16 @@ class DoMpcController(Controller):
             put("dxl", np.diff(xl))
             put("vl", vl1)
             put("al", al[1:])
-            put("sref", cfg.P + cfg.tau_d * vl1 + vl1 * vl1 * (0.5 / cfg.d - 0.5 / cfg.d_l))
+            hw = self._hw
+            put("sref", hw.equilibrium(vl1))
             step = o["slope_speed_step"]
             vq = round(max(obs.v_l, 0.0) / step) * step if step > 0.0 else vl1
-            put("slope", cfg.tau_d + np.asarray(vq) / cfg.d)
-            T = N * cfg.dt
-            K = o["terminal_gain_reg"]
+            put("slope", hw.slope(np.asarray(vq)))
+            kg, kv, ka = terminal_stiffness(self._T, o["terminal_gain_reg"])
             wg, wv, wa = o["w_gap"] * hs, o["w_v"] * hs, o["w_a"] * hs
-            wg[-1] += K * 720.0 / T**5
-            wv[-1] += K * 192.0 / T**3
-            wa[-1] += K * 9.0 / T
+            wg[-1] += kg
+            wv[-1] += kv
+            wa[-1] += ka
             put("follow", 1.0)
         else:
             put("dxl", 0.0)
