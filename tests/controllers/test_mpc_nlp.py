@@ -262,6 +262,30 @@ def test_missing_leader_is_held_then_cautious_cruise() -> None:
         assert c.jerk is not None and math.isfinite(c.jerk)
         kinds.append(c.info.get("leader"))
     assert kinds == ["held", "held", "lost", "lost"]
+    assert ctrl.step(obs).info["leader"] == "leader"  # the common labels (LeaderStatus)
+
+
+def test_held_leader_beyond_the_range_is_lost() -> None:
+    # The leader 5 m/s faster at 148 m: held, it is predicted beyond the 150 m range at
+    # t = 0.5 s. mpc-nlp counts that as lost (cautious cruise), mpc-qp as free.
+    ctrl = _ctrl("jis-d0801", detection_range=150.0, options={"hold_steps": 10})
+    obs = Observation(0.0, 15.0, 0.0, 148.0, 20.0, 0.0)
+    ctrl.reset(obs)
+    ctrl.step(obs)
+    cmds = [ctrl.step(Observation(0.1 * i, 15.0, 0.0, math.nan, math.nan, math.nan)) for i in range(1, 6)]
+    assert [c.info["leader"] for c in cmds] == ["held"] * 4 + ["lost"]
+    assert cmds[-1].mode == "cruise" and ctrl.t_arrival is None
+
+
+def test_a_step_without_own_state_is_no_missing_step_of_the_leader() -> None:
+    ctrl = _ctrl("jis-d0801", options={"hold_steps": 2})
+    obs = Observation(0.0, 15.0, 0.0, 100.0, 15.0, 0.0)
+    ctrl.reset(obs)
+    ctrl.step(obs)
+    bad = ctrl.step(Observation(0.1, math.nan, 0.0, math.nan, math.nan, math.nan))
+    assert bad.fallback and "leader" not in bad.info
+    cmds = [ctrl.step(Observation(0.1 * i, 15.0, 0.0, math.nan, math.nan, math.nan)) for i in range(2, 5)]
+    assert [c.info["leader"] for c in cmds] == ["held", "held", "lost"]
 
 
 # -- closed-loop regressions ------------------------------------------------------

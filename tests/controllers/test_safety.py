@@ -115,3 +115,28 @@ def test_outside_envelope_enters_emergency_and_reports():
     assert ctrl.emergencies > 0 and "emergency" in r.modes
     assert np.all(np.isfinite(r.jerk_cmd)) and not math.isnan(r.metrics["min_gap"])
     assert r.metrics["min_accel"] < -3.0  # it used more than the comfort deceleration
+
+
+class _NaNLaw(Controller):
+    """A law whose every command is NaN."""
+
+    name = "nan"
+
+    def reset(self, obs: Observation) -> None:
+        pass
+
+    def step(self, obs: Observation) -> Command:
+        return Command(jerk=math.nan, info={"status": "broken"})
+
+
+@pytest.mark.parametrize("profile, want", [("jis-d0801", -2.5), ("none", -5.0)])
+def test_a_nan_command_becomes_braking_towards_a_min_whatever_the_gap(profile, want):
+    # Far outside the target headway and with no leader at all: the laws' braking law would
+    # head for a = 0 there; the shield (inside_only=False) brakes towards a_min at the jerk
+    # limit, or at FALLBACK_JERK = 5 m/s^3 towards FALLBACK_DECEL without finite limits.
+    shield = SafetyShield(_NaNLaw(ControllerConfig(limits=PROFILES[profile])))
+    for gap in (500.0, math.inf):
+        obs = Observation(0.0, 20.0, 0.0, gap, 20.0, 0.0)
+        shield.reset(obs)
+        cmd = shield.step(obs)
+        assert cmd.jerk == want and cmd.fallback and cmd.mode == "fallback" and shield.nan_commands == 1

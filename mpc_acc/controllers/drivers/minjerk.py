@@ -122,13 +122,14 @@ class MinJerkController(Controller):
         # The horizon is capped at max_time, not the reaching time (t_max = inf).
         self._engagement = Engagement(config.p, math.inf, ENGAGE_DV, replan=config.arrival == "replan",
                                       replan_dv=ENGAGE_DV, after_arrival=False)
+        self._fixed = config.arrival == "fixed"
         self._a_l_eng = 0.0
         self._prev: tuple[float, float, float] | None = None
 
     @property
     def t_arrival(self) -> float | None:
         """The planned arrival time of the engaged approach [s] (``arrival = "fixed"``), or None."""
-        return self._engagement.t_arrival if self.config.arrival == "fixed" else None
+        return self._engagement.t_arrival if self._fixed else None
 
     def reset(self, obs: Observation) -> None:
         """Forget the planned arrival."""
@@ -150,13 +151,13 @@ class MinJerkController(Controller):
 
     def _remaining(self, obs: Observation, L: float, dv: float) -> float:
         eng = self._engagement
-        if not eng.replan:
+        if self._fixed:
             if self._changed(obs):
-                eng.reset()  # the prediction made at engagement no longer holds
-            engaged = eng.t_arrival is not None
+                eng.t_arrival = None  # the prediction made at engagement no longer holds
+            free = eng.t_arrival is None
             rem = eng.update(obs.t, dv, L)
-            if not engaged and eng.t_arrival is not None:
-                self._a_l_eng = obs.a_l
+            if free and eng.t_arrival is not None:
+                self._a_l_eng = obs.a_l  # engaged now: the prediction to compare with
         else:
             rem = eng.update(obs.t, dv, L)
         if rem < self.config.dt or not math.isfinite(rem):
@@ -196,7 +197,8 @@ class MinJerkController(Controller):
         lim = c.limits
         v = obs.v if math.isfinite(obs.v) else 0.0
         a = obs.a if math.isfinite(obs.a) else 0.0
-        obs = Observation(obs.t, v, a, obs.gap, obs.v_l, obs.a_l)
+        if v is not obs.v or a is not obs.a:  # a non-finite own state, replaced (no copy otherwise)
+            obs = Observation(obs.t, v, a, obs.gap, obs.v_l, obs.a_l)
         jerk = self.plan_cruise(obs)
         mode = "cruise"
         info: dict[str, float] = {}
@@ -210,7 +212,6 @@ class MinJerkController(Controller):
         cmd = clip_jerk(jerk, a, lim.jerk_limit_at(v), c) if math.isfinite(jerk) else 0.0
         if cmd != jerk:
             self.clipped += 1
-        t_arr = self.t_arrival
-        if t_arr is not None:
-            info["t_arrival"] = t_arr
+        if self._fixed and self._engagement.t_arrival is not None:
+            info["t_arrival"] = self._engagement.t_arrival
         return Command(jerk=cmd, mode=mode, info=info)
