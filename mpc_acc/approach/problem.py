@@ -15,6 +15,7 @@ from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
+from mpc_acc.approach.headway import target_headway
 from mpc_acc.catalog import resolve
 from mpc_acc.constants import MAX_ACCEL, MAX_DECEL, MAX_SPEED
 from mpc_acc.errors import ProblemError
@@ -179,7 +180,7 @@ class Approach:
 
     def headway(self, v: float, v_l: float) -> float:
         """Proper headway S of Eq. 12 [m] at follower speed ``v`` and leader speed ``v_l``."""
-        return self.P + self.tau_d * v + v * v / (2.0 * self.d) - v_l * v_l / (2.0 * self.d_l)
+        return target_headway(v, v_l, self.P, self.tau_d, self.d, self.d_l)
 
     def leader_state(self, t: float) -> tuple[float, float, float]:
         """Leader (position, speed, acceleration) at time ``t`` (constant acceleration)."""

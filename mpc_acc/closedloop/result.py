@@ -8,6 +8,7 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 
+from mpc_acc.approach.headway import target_headway
 from mpc_acc.closedloop.scenario import Scenario
 from mpc_acc.controllers.base import ControllerConfig
 
@@ -32,7 +33,7 @@ def proper_headway(config: ControllerConfig, v: FloatArray, v_l: FloatArray) -> 
         ``P + tau_d v + v^2 / (2 d) - v_l^2 / (2 d_l)``.
     """
     c = config
-    return c.P + c.tau_d * v + v**2 / (2 * c.d) - v_l**2 / (2 * c.d_l)
+    return target_headway(v, v_l, c.P, c.tau_d, c.d, c.d_l)
 
 
 @dataclass(frozen=True)

@@ -15,7 +15,7 @@ from abc import ABC, abstractmethod
 from dataclasses import dataclass, field
 from typing import Any, ClassVar
 
-from mpc_acc.controllers.common.headway import target_headway
+from mpc_acc.approach.headway import target_headway
 from mpc_acc.controllers.options import Options as _Options
 from mpc_acc.errors import ParameterError
 from mpc_acc.limits import PROFILES, LimitProfile
@@ -146,7 +146,7 @@ class ControllerConfig:
             raise ParameterError(f"controller.arrival = {self.arrival!r} unknown (allowed: fixed, replan)")
 
     def headway(self, v: float, v_l: float) -> float:
-        """Proper headway S of Eq. 12 [m]: :func:`~mpc_acc.controllers.common.headway.target_headway`."""
+        """Proper headway S of Eq. 12 [m]: :func:`~mpc_acc.approach.headway.target_headway`."""
         return target_headway(v, v_l, self.P, self.tau_d, self.d, self.d_l)
 
 

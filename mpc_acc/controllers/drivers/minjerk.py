@@ -37,7 +37,7 @@ within the limits after one step; the clip is counted (``self.clipped``).
 
 Shared parts
 ------------
-The headway (:func:`~mpc_acc.controllers.common.headway.target_headway`), the
+The headway (:func:`~mpc_acc.approach.headway.target_headway`), the
 leader prediction (:func:`~mpc_acc.controllers.common.prediction.leader_state`
 with ``stop_test="speed"``: its end point as this law always computed it) and
 the engagement rule (:class:`~mpc_acc.controllers.common.engagement.Engagement`:
@@ -52,10 +52,10 @@ import math
 from dataclasses import dataclass
 
 from mpc_acc.approach.closed_form import evaluate, quintic_coefficients, quintic_leading
+from mpc_acc.approach.headway import target_headway
 from mpc_acc.controllers.base import Command, Controller, ControllerConfig, Observation
 from mpc_acc.controllers.common.commands import clip_jerk
 from mpc_acc.controllers.common.engagement import Engagement
-from mpc_acc.controllers.common.headway import target_headway
 from mpc_acc.controllers.common.prediction import leader_state
 from mpc_acc.controllers.options import Options, option
 

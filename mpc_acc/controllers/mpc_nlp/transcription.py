@@ -50,8 +50,8 @@ import casadi as ca
 import numpy as np
 import numpy.typing as npt
 
+from mpc_acc.approach.headway import Headway
 from mpc_acc.controllers.base import ControllerConfig
-from mpc_acc.controllers.common.headway import Headway
 from mpc_acc.controllers.mpc_nlp.options import MpcNlpOptions
 
 __all__ = ["NlpTranscription"]

@@ -87,9 +87,10 @@ from typing import Any, ClassVar
 
 import numpy as np
 
+from mpc_acc.approach.headway import Headway
 from mpc_acc.controllers.base import Command, Controller, ControllerConfig, Observation
 from mpc_acc.controllers.common.commands import braking_jerk, clip_jerk
-from mpc_acc.controllers.common.headway import Headway
+from mpc_acc.controllers.common.engagement import Engagement
 from mpc_acc.controllers.common.horizon import reaching_time
 from mpc_acc.controllers.common.memory import LeaderMemory, LeaderStatus
 from mpc_acc.controllers.common.prediction import leader_prediction
@@ -223,6 +224,8 @@ class MpcQpController(Controller):
             self.paths["qpsolvers"] = QpSolversPath(self._data, self._memory, qp_name)
         self._chain = SolveChain(list(self.paths.values()), parametric)
         self._leader = LeaderMemory(o.hold_steps, config.detection_range, config.dt)
+        self._engagement = Engagement(config.p, o.t_arrival_max, o.reengage_dv, replan=config.arrival == "replan",
+                                      remaining="arrival")
         self.reset_state()
 
     # -------------------------------------------------------------- read-only views
@@ -281,7 +284,7 @@ class MpcQpController(Controller):
 
     def reset_state(self) -> None:
         """Forget the approach, the last plan and the held leader (the solver's warm start stays)."""
-        self._t_arr: float | None = None
+        self._engagement.reset()
         self._last_plan: Plan | None = None
         self._last_plan_step = 0
         self._step_no = 0
@@ -355,24 +358,19 @@ class MpcQpController(Controller):
         v0 = obs.v if math.isfinite(obs.v) else None
         a0 = obs.a if math.isfinite(obs.a) else None
 
+        eng = self._engagement
         if not leader:
-            self._t_arr = None
+            eng.reset()
+            t_rem = 0.0
         elif v0 is not None:
-            if cfg.arrival == "replan":
-                t_new = self._reaching_time(v0, gap, v_l)
-                self._t_arr = obs.t + t_new if t_new > 0.0 else None
-            else:
-                # Engage only on a clear approach (dv > reengage_dv, L > 0), first or after
-                # an arrival: tiny residuals in steady following would otherwise start p L / dv
-                # approaches capped at t_arrival_max (measured on cut_in: a 60 s shrinking-horizon
-                # "approach" for a 1 m gap error), during which P and A change every step; the
-                # stage weights regulate such residuals anyway.
-                arrived = self._t_arr is not None and obs.t >= self._t_arr
-                if (self._t_arr is None or arrived) and v0 - v_l > self.options.reengage_dv:
-                    t_new = self._reaching_time(v0, gap, v_l)
-                    if t_new > 0.0:
-                        self._t_arr = obs.t + t_new
-        t_rem = max(0.0, self._t_arr - obs.t) if (leader and self._t_arr is not None) else 0.0
+            # Fixed arrival: engage only on a clear approach (dv > reengage_dv, L > 0), first or
+            # after an arrival: tiny residuals in steady following would otherwise start p L / dv
+            # approaches capped at t_arrival_max (measured on cut_in: a 60 s shrinking-horizon
+            # "approach" for a 1 m gap error), during which P and A change every step; the stage
+            # weights regulate such residuals anyway.
+            t_rem = eng.update(obs.t, v0 - v_l, gap - self._hw(v_l, v_l))
+        else:
+            t_rem = eng.time_left(obs.t)
         lost = mem.lost_speed
         v_set = cfg.v_set if kind is not _LOST or lost is None else min(cfg.v_set, lost)
 
@@ -389,7 +387,7 @@ class MpcQpController(Controller):
                 plan = None
         a_now = a0 if a0 is not None else 0.0
         v_now = v0 if v0 is not None else 0.0
-        t_arr = self._t_arr if (leader and self._t_arr is not None) else math.nan
+        t_arr = eng.t_arrival if (leader and eng.t_arrival is not None) else math.nan
         info: dict[str, Any]
         if plan is not None:
             info = {"t_arrival": t_arr, "t_rem": t_rem, "leader": kind, "solve_time_s": plan.solve_time_s,

@@ -35,8 +35,8 @@ import numpy as np
 import numpy.typing as npt
 import scipy.sparse as sp
 
+from mpc_acc.approach.headway import Headway
 from mpc_acc.controllers.base import ControllerConfig
-from mpc_acc.controllers.common.headway import Headway
 from mpc_acc.controllers.common.horizon import (
     horizon_length,
     stage_lengths,

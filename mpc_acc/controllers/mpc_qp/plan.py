@@ -8,7 +8,7 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 
-from mpc_acc.controllers.common.headway import target_headway
+from mpc_acc.approach.headway import target_headway
 
 __all__ = ["Plan"]
 

@@ -47,11 +47,11 @@ plus at the last stage ``terminal_gain_reg`` times the minimum-jerk stiffness
 three errors. The gap error ``e_g`` is ``gap - S`` with, by default
 (``headway = "tangent"``), mpc-qp's linearisation of Eq. 12: the tangent at
 ``v = v_l`` through mpc-qp's target gap
-(:meth:`~mpc_acc.controllers.common.headway.Headway.equilibrium`) with the slope
+(:meth:`~mpc_acc.approach.headway.Headway.equilibrium`) with the slope
 ``tau_d + v_q / d`` of the leader speed rounded to ``slope_speed_step``, so
 the problem is *the same QP*; ``headway = "exact"`` keeps
 ``S(v, v_l) = P + tau_d v + v^2/(2d) - v_l^2/(2 d_l)``
-(:func:`~mpc_acc.controllers.common.headway.target_headway`, the NLP of mpc-nlp).
+(:func:`~mpc_acc.approach.headway.target_headway`, the NLP of mpc-nlp).
 In free cruise (no leader in range) the gap is untracked and ``v`` tracks
 ``v_set`` with ``w_cruise_v``/``w_cruise_a``.
 
@@ -92,9 +92,9 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 
+from mpc_acc.approach.headway import Headway, target_headway
 from mpc_acc.controllers.base import Command, Controller, ControllerConfig, Observation
 from mpc_acc.controllers.common.commands import braking_jerk, clip_jerk
-from mpc_acc.controllers.common.headway import Headway, target_headway
 from mpc_acc.controllers.common.horizon import horizon_length, stage_lengths, stage_times, terminal_stiffness
 from mpc_acc.controllers.common.prediction import leader_prediction
 from mpc_acc.errors import ParameterError

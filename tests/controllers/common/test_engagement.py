@@ -7,9 +7,9 @@ from dataclasses import replace
 
 import pytest
 
+from mpc_acc.approach.headway import target_headway
 from mpc_acc.controllers import ControllerConfig, Observation
 from mpc_acc.controllers.common.engagement import Engagement
-from mpc_acc.controllers.common.headway import target_headway
 from mpc_acc.controllers.mpc_qp.controller import MpcQpController
 from mpc_acc.limits import PROFILES
 

@@ -1,4 +1,4 @@
-"""common/headway.py: the Eq. 12 headway, its three forms, for floats, arrays and CasADi symbols."""
+"""approach/headway.py: the Eq. 12 headway, its three forms, for floats, arrays and CasADi symbols."""
 
 from __future__ import annotations
 
@@ -7,8 +7,8 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from mpc_acc.approach.headway import Headway, target_headway
 from mpc_acc.controllers import ControllerConfig
-from mpc_acc.controllers.common.headway import Headway, target_headway
 
 PARAMS = dict(v=st.floats(0.0, 50.0), v_l=st.floats(0.0, 50.0), P=st.floats(0.0, 10.0), tau=st.floats(0.1, 3.0),
               d=st.floats(1.0, 10.0), d_l=st.floats(1.0, 10.0))
