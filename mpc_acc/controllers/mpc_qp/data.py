@@ -47,7 +47,7 @@ from mpc_acc.controllers.common.horizon import (
 from mpc_acc.controllers.common.prediction import leader_prediction
 from mpc_acc.controllers.mpc_qp.layout import QpLayout
 from mpc_acc.controllers.mpc_qp.options import MpcQpOptions
-from mpc_acc.controllers.mpc_qp.solution import Stage
+from mpc_acc.controllers.mpc_qp.stage import Stage
 
 __all__ = ["StepData"]
 

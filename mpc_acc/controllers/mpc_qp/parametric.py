@@ -42,8 +42,8 @@ from mpc_acc.controllers.common.prediction import STOP_TOL
 from mpc_acc.controllers.mpc_qp.certificate import DUAL_TOL, ROW_TOL
 
 if TYPE_CHECKING:
+    from mpc_acc.controllers.mpc_qp.banded_layout import BandedLayout
     from mpc_acc.controllers.mpc_qp.data import StepData
-    from mpc_acc.controllers.mpc_qp.paths.banded import BandedLayout
 
 try:  # scipy's compiled CSC kernel for a block of vectors (private, stable for years)
     from scipy.sparse._sparsetools import csc_matvecs as _csc_matvecs

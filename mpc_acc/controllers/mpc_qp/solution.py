@@ -9,11 +9,13 @@ only with the QP's optimum (:mod:`~mpc_acc.controllers.mpc_qp.certificate`).
 
 from __future__ import annotations
 
-from enum import IntEnum, StrEnum
+from enum import StrEnum
 from typing import TYPE_CHECKING, ClassVar, NamedTuple, Protocol
 
 import numpy as np
 import numpy.typing as npt
+
+from mpc_acc.controllers.mpc_qp.stage import Stage
 
 if TYPE_CHECKING:
     from mpc_acc.controllers.mpc_qp.data import StepData
@@ -40,21 +42,6 @@ class SolveStatus(StrEnum):
     """A qpsolvers backend found no solution."""
     UNSOLVED = "unsolved"
     """No OSQP instance ran."""
-
-
-class Stage(IntEnum):
-    """How much of a step's QP a path needs built (:class:`~mpc_acc.controllers.mpc_qp.data.StepData`).
-
-    The chain builds each stage once, just before the first path that needs it: a
-    parametric step stops after the grid, a closed-form one after the bounds.
-    """
-
-    GRID = 0
-    """Stage grid, headway slope and tracked stages."""
-    BOUNDS = 1
-    """Leader prediction, target trajectory and row bounds."""
-    MATRICES = 2
-    """P and A values and the bounds in deviation coordinates."""
 
 
 class Solution(NamedTuple):

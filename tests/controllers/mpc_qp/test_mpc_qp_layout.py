@@ -10,8 +10,8 @@ import pytest
 
 from mpc_acc.controllers import ControllerConfig
 from mpc_acc.controllers.mpc_qp import MpcQpController, layout
+from mpc_acc.controllers.mpc_qp.banded_layout import banded_layout
 from mpc_acc.controllers.mpc_qp.layout import QpLayout, RowKind
-from mpc_acc.controllers.mpc_qp.paths.banded import banded_layout
 from mpc_acc.limits import PROFILES
 
 
