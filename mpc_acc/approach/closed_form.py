@@ -292,6 +292,11 @@ class ClosedForm:
             out[key] = float(ex[key])
         return out
 
+    def to_dict(self) -> dict[str, Any]:
+        """The result as plain JSON-ready values: ``tf`` [s], ``cost`` [m^2/s^5], ``coefficients``, ``summary``."""
+        return {"method": "closed-form", "tf": float(self.tf), "cost": float(self.cost),
+                "coefficients": [float(c) for c in self.coeffs], "summary": self.summary()}
+
 
 def solve_closed_form(
     approach: Approach, t: ArrayLike | None = None, samples: int = 601

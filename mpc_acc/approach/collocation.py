@@ -31,6 +31,7 @@ interval: the limit does not grow with speed, so ``jerk_limit(vbar)`` is safe.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import time
 from dataclasses import dataclass, field
@@ -148,6 +149,14 @@ class CollocationResult:
     settings: CollocationSettings
     _poly: FloatArray = field(repr=False)
     _leader: tuple[float, float, float] = field(repr=False)
+
+    def to_dict(self) -> dict[str, Any]:
+        """The result as plain JSON-ready values (times [s], cost [m^2/s^5], IPOPT status, settings, summary)."""
+        return {"method": "collocation", "tf": float(self.tf), "cost": float(self.cost),
+                "objective": float(self.objective), "status": self.status, "success": bool(self.success),
+                "iterations": int(self.iterations), "solve_time_s": float(self.solve_time_s),
+                "active_intervals": dict(self.active), "active_constraints": self.active_constraints,
+                "settings": dataclasses.asdict(self.settings), "summary": self.trajectory.summary()}
 
     @property
     def active_constraints(self) -> list[str]:
