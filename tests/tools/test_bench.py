@@ -180,3 +180,11 @@ def test_scenarios_are_found_from_any_directory(tmp_path, monkeypatch):
     monkeypatch.chdir(tmp_path)  # no problems/ folder here: the shipped files come from the package
     sc = bench_scenario("leader_brake.toml", 2.0, 7)
     assert sc.name == "leader_brake" and sc.config.horizon == 7 and sc.duration == 2.0
+
+
+def test_solve_path_names_are_the_status_enum():
+    from mpc_acc.controllers.mpc_qp import SolveStatus
+    from mpc_acc.tools.bench.paths import PATHS
+
+    S = SolveStatus
+    assert PATHS == (S.CLOSED_FORM, S.PARAMETRIC, S.BANDED, S.CACHED_KKT, S.OSQP)

@@ -13,7 +13,9 @@ PATH_SCENARIOS = ("closed_loop_approach.toml", "leader_brake.toml", "stop_and_go
 """The shipped closed-loop scenarios of the solve-path report."""
 
 PATHS = ("solved (closed form)", "solved (parametric KKT)", "solved (banded KKT)", "solved (cached KKT)", "solved")
-"""mpc-qp's solve paths, fastest first (``"solved"``: OSQP)."""
+"""mpc-qp's solve paths, fastest first: the values of
+:class:`~mpc_acc.controllers.mpc_qp.SolveStatus` (``"solved"``: OSQP), spelt out so that
+building the CLI's parser does not import mpc-qp (a test checks they are the enum's)."""
 
 
 def solve_paths(scenarios: tuple[str, ...] = PATH_SCENARIOS, duration: float | None = None) -> list[dict[str, Any]]:
