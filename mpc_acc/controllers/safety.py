@@ -28,6 +28,13 @@ from the next state is the tail of the current one), so:
 The discrete loop realises the ramp with whole steps of jerk ``-J`` and one
 partial step, which loses at most ``J dt^3 / 6`` per ramp against the
 continuous ramp; ``s_min`` absorbs it (the margin test adds ``J dt^3``).
+
+The exact certificate is a minimum over a handful of candidate times (a few
+microseconds of Python). Most steps are far from the boundary, so the shield
+first tries :func:`braking_margin_bound`, a closed-form lower bound of it
+(proved in docs/safety.md); only when the bound does not already reach
+``s_min`` is the exact minimum computed. Every accept/refuse decision is the
+one the exact certificate alone would take.
 """
 
 from __future__ import annotations
@@ -41,7 +48,7 @@ from mpc_acc.controllers.common.commands import brake_jerk, braking_jerk
 from mpc_acc.controllers.options import Options, option
 from mpc_acc.limits import LimitProfile
 
-__all__ = ["SafetyShield", "ShieldConfig", "brake_jerk", "braking_margin"]
+__all__ = ["SafetyShield", "ShieldConfig", "brake_jerk", "braking_margin", "braking_margin_bound"]
 
 
 @dataclass(frozen=True)
@@ -151,6 +158,41 @@ def braking_margin(gap: float, v: float, a: float, v_l: float, lim: LimitProfile
     return min(g(t) for t in cand if 0.0 <= t <= t_fs)
 
 
+def braking_margin_bound(gap: float, v: float, a: float, v_l: float, lim: LimitProfile, D_l: float) -> float:
+    """A cheap lower bound of :func:`braking_margin` (same arguments, same braking model).
+
+    The gap of the braking model at the two ends of the follower's braking,
+    ``min(g(0), g(t_stop))``, with the leader braking at ``max(D_l, D)``
+    instead of ``D_l`` (pointwise no farther), minus a rounding slack of
+    ``1e-9`` relative to the distances involved. docs/safety.md proves that
+    this is ``<= braking_margin(...)`` for every state: against a leader
+    braking at least as hard as ``D``, the relative speed only grows while the
+    leader moves and the gap only shrinks after it stops, so the gap has no
+    interior minimum. NaN or infinite when an input is; callers must treat
+    only a finite value as a proof.
+    """
+    D = -lim.a_min
+    J = lim.jerk_limit_at(v)
+    if not (math.isfinite(D) and math.isfinite(J)):
+        return gap
+    D_b = D_l if D_l >= D else D
+    v = max(v, 0.0)
+    v_l = max(v_l, 0.0)
+    a = max(a, -D)
+    # The follower's stop, as in braking_margin: ramp to -D, then hold it.
+    t_r = (a + D) / J
+    t_s = max(0.0, (a + math.sqrt(a * a + 2.0 * J * v)) / J)
+    if t_s <= t_r:
+        x_f = v * t_s + 0.5 * a * t_s * t_s - J * t_s**3 / 6.0
+    else:
+        v_r = v + a * t_r - 0.5 * J * t_r * t_r
+        x_f = v * t_r + 0.5 * a * t_r * t_r - J * t_r**3 / 6.0 + 0.5 * v_r * v_r / D
+    tl = min(t_s if t_s <= t_r else t_r + max(v_r, 0.0) / D, v_l / D_b)
+    x_l = v_l * tl - 0.5 * D_b * tl * tl
+    end = gap + x_l - x_f
+    return min(gap, end) - 1e-9 * (1.0 + abs(gap) + abs(x_f) + abs(x_l))
+
+
 class SafetyShield(Controller):
     """Wrap a jerk-commanding controller with the braking certificate (see the module docstring).
 
@@ -175,6 +217,8 @@ class SafetyShield(Controller):
         self.bad_observations = 0
         self.nan_commands = 0
         self.held_steps = 0
+        self.cheap_hits = 0
+        self.exact_checks = 0
         self._track: tuple[float, float, float] | None = None  # (age s, gap m, v_l m/s)
         self._last_va = (0.0, 0.0)
         self._emergency = False
@@ -194,25 +238,45 @@ class SafetyShield(Controller):
         self.inner.reset(obs)
         self.overrides = self.emergencies = self.clipped = self.bad_observations = self.nan_commands = 0
         self.held_steps = 0
+        self.cheap_hits = self.exact_checks = 0
         self._track = None
         self._last_va = (obs.v if math.isfinite(obs.v) else 0.0, obs.a if math.isfinite(obs.a) else 0.0)
         self._emergency = False
 
-    def _margin_after(self, obs: Observation, jerk: float, D_l: float) -> float:
+    def _next_state(self, obs: Observation, jerk: float, D_l: float) -> tuple[float, float, float, float]:
+        """Gap, follower speed and acceleration, leader speed after one step of ``jerk``.
+
+        The leader's worst case over the step: it starts braking at ``D_l`` now.
+        """
         dt = self.config.dt
-        lim = self.config.limits
         v1 = obs.v + obs.a * dt + 0.5 * jerk * dt * dt
         a1 = obs.a + jerk * dt
         if v1 < 0.0:  # the plant stops inside the step
             v1, a1 = 0.0, 0.0
         dx_f = max(obs.v * dt + 0.5 * obs.a * dt**2 + jerk * dt**3 / 6.0, 0.0)
-        # Worst case for the leader over the step: it starts braking at D_l now.
         t_l = min(dt, max(obs.v_l, 0.0) / D_l)
         dx_l = max(obs.v_l, 0.0) * t_l - 0.5 * D_l * t_l**2
         v_l1 = max(obs.v_l - D_l * dt, 0.0)
-        gap1 = obs.gap + dx_l - dx_f
-        J = lim.jerk_limit_at(obs.v)
-        return braking_margin(gap1, v1, a1, v_l1, lim, D_l) - J * dt**3
+        return obs.gap + dx_l - dx_f, v1, a1, v_l1
+
+    def _safe_after(self, obs: Observation, jerk: float, D_l: float, threshold: float) -> bool:
+        """Whether the state after one step of ``jerk`` keeps the certificate at ``threshold``.
+
+        The exact test is ``braking_margin(next state) - J dt^3 >= threshold``.
+        The bound is a lower bound of the exact margin (docs/safety.md), so a
+        finite bound at or above ``threshold`` proves the exact test passes;
+        otherwise the exact test decides, as before.
+        """
+        dt = self.config.dt
+        lim = self.config.limits
+        gap1, v1, a1, v_l1 = self._next_state(obs, jerk, D_l)
+        allowance = lim.jerk_limit_at(obs.v) * dt**3
+        bound = braking_margin_bound(gap1, v1, a1, v_l1, lim, D_l) - allowance
+        if threshold <= bound < math.inf:
+            self.cheap_hits += 1
+            return True
+        self.exact_checks += 1
+        return braking_margin(gap1, v1, a1, v_l1, lim, D_l) - allowance >= threshold
 
     def _tracked(self, obs: Observation, prev_va: tuple[float, float]) -> Observation:
         """The observation the certificate uses: the sensor's, or the held track if closer.
@@ -286,7 +350,7 @@ class SafetyShield(Controller):
             self.clipped += 1
             jerk = min(max(jerk, lo), hi)
             cmd = Command(jerk=jerk, mode=cmd.mode, solver_ok=cmd.solver_ok, fallback=cmd.fallback, info=cmd.info)
-        if self._margin_after(obs, jerk, self.D_l) >= self.shield.s_min:
+        if self._safe_after(obs, jerk, self.D_l, self.shield.s_min):
             self._emergency = False
             return cmd
         brake = brake_jerk(obs.a, lim.a_min, J, dt)
@@ -297,9 +361,9 @@ class SafetyShield(Controller):
         # (a cut-in closer than safe) comfort braking is still enough unless the leader
         # brakes harder than the comfort limit right now: only then is it an emergency.
         D_now = max(-obs.a_l, 1e-3)
-        if (self._margin_after(obs, brake, self.D_l) >= self.shield.s_min - self.shield.brake_tol
-                or (D_now <= self.D_l + 1e-9
-                    and self._margin_after(obs, brake, D_now) >= self.shield.s_min - self.shield.brake_tol)):
+        floor = self.shield.s_min - self.shield.brake_tol
+        if (self._safe_after(obs, brake, self.D_l, floor)
+                or (D_now <= self.D_l + 1e-9 and self._safe_after(obs, brake, D_now, floor))):
             self._emergency = False
             self.overrides += 1
             info["shield"] = "brake"
