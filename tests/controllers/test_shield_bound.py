@@ -1,0 +1,164 @@
+"""The shield's cheap path: the closed-form bound never passes a step the exact certificate refuses."""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+
+import numpy as np
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from mpc_acc.closedloop.leaders import PiecewiseAccelLeader
+from mpc_acc.closedloop.scenario import Scenario
+from mpc_acc.closedloop.simulation import simulate
+from mpc_acc.controllers import ControllerConfig, Observation, make_controller
+from mpc_acc.controllers.base import Command, Controller
+from mpc_acc.controllers.safety import SafetyShield, ShieldConfig, braking_margin, braking_margin_bound
+from mpc_acc.limits import PROFILES, LimitProfile
+
+Bound = Callable[[float, float, float, float, LimitProfile, float], float]
+PROFILE_NAMES = ("jis-d0801", "iso-15622-2018")
+TOL = 1e-9  # [m]
+
+
+def bound_violation(bound: Bound, gap: float, v: float, a: float, v_l: float, lim: LimitProfile,
+                    D_l: float) -> float:
+    """How far ``bound`` lies above the exact certificate [m] (<= TOL for a valid bound)."""
+    return bound(gap, v, a, v_l, lim, D_l) - braking_margin(gap, v, a, v_l, lim, D_l)
+
+
+def _end_gap(gap: float, v: float, a: float, v_l: float, lim: LimitProfile, D_lead: float) -> float:
+    """The gap when the follower stops, the leader braking at ``D_lead`` (written anew, not imported)."""
+    D, J = -lim.a_min, lim.jerk_limit_at(v)
+    v, v_l, a = max(v, 0.0), max(v_l, 0.0), max(a, -D)
+    t_r = (a + D) / J
+    t_s = (a + math.sqrt(a * a + 2.0 * J * v)) / J  # the ramp's own stop
+    if t_s <= t_r:
+        x_f, t_stop = v * t_s + a * t_s**2 / 2 - J * t_s**3 / 6, t_s
+    else:
+        v_r = v + a * t_r - J * t_r**2 / 2
+        x_f, t_stop = v * t_r + a * t_r**2 / 2 - J * t_r**3 / 6 + v_r**2 / (2 * D), t_r + v_r / D
+    t_l = min(t_stop, v_l / D_lead)
+    return gap + v_l * t_l - D_lead * t_l**2 / 2 - x_f
+
+
+def _right_ends(gap: float, v: float, a: float, v_l: float, lim: LimitProfile, D_l: float) -> float:
+    # The bound of docs/safety.md without its rounding slack: ends only, leader at max(D_l, D).
+    return min(gap, _end_gap(gap, v, a, v_l, lim, max(D_l, -lim.a_min))) - 1e-10 * (1.0 + abs(gap))
+
+
+def _wrong_leader_decel(gap: float, v: float, a: float, v_l: float, lim: LimitProfile, D_l: float) -> float:
+    # Plausible but wrong: the ends against the envelope's own D_l, also when D_l < D.
+    return min(gap, _end_gap(gap, v, a, v_l, lim, D_l))
+
+
+def _wrong_end_only(gap: float, v: float, a: float, v_l: float, lim: LimitProfile, D_l: float) -> float:
+    # The textbook "gap + leader's stopping distance - follower's": misses the minimum at t = 0.
+    return _end_gap(gap, v, a, v_l, lim, max(D_l, -lim.a_min))
+
+
+speed = st.one_of(st.just(0.0), st.just(40.0), st.floats(0.0, 40.0), st.floats(0.0, 0.05))
+gap_st = st.one_of(st.floats(-5.0, 5.0), st.floats(0.0, 400.0), st.just(0.0))
+accel = st.one_of(st.just(-3.0), st.just(2.0), st.just(0.0), st.floats(-3.5, 2.5))
+decel = st.one_of(st.just(3.0), st.floats(0.5, 12.0))
+
+
+@settings(max_examples=3000, deadline=None, derandomize=True, suppress_health_check=[HealthCheck.too_slow])
+@given(gap=gap_st, v=speed, a=accel, v_l=speed, D_l=decel, prof=st.sampled_from(PROFILE_NAMES))
+def test_bound_never_exceeds_exact_certificate(gap, v, a, v_l, D_l, prof):
+    lim = PROFILES[prof]
+    assert bound_violation(braking_margin_bound, gap, v, a, v_l, lim, D_l) <= TOL
+    assert bound_violation(_right_ends, gap, v, a, v_l, lim, D_l) <= TOL
+
+
+def test_bound_is_tight_in_steady_following():
+    # At equal speeds behind a leader braking at D the minimum is at the follower's stop:
+    # the bound is the exact margin up to its 1e-9 relative slack.
+    lim = PROFILES["jis-d0801"]
+    for v in (0.0, 5.0, 20.0, 35.0):
+        exact = braking_margin(1.0 + 1.5 * v, v, 0.0, v, lim, 3.0)
+        assert exact - 1e-6 <= braking_margin_bound(1.0 + 1.5 * v, v, 0.0, v, lim, 3.0) <= exact
+
+
+def _counterexample(bound: Bound) -> float:
+    """The largest violation of ``bound`` over a random sample of states [m]."""
+    rng = np.random.default_rng(1)
+    worst = -math.inf
+    for _ in range(2000):
+        lim = PROFILES[PROFILE_NAMES[int(rng.integers(2))]]
+        args = (rng.uniform(0, 100), rng.uniform(0, 40), rng.uniform(-3, 2), rng.uniform(0, 40), lim,
+                rng.uniform(0.5, 12))
+        worst = max(worst, bound_violation(bound, *args))
+    return worst
+
+
+def test_the_check_catches_wrong_bounds():
+    assert _counterexample(braking_margin_bound) <= TOL
+    assert _counterexample(_wrong_leader_decel) > 0.1  # interior minimum when D_l < D
+    assert _counterexample(_wrong_end_only) > 0.1
+    assert _counterexample(lambda g, v, a, vl, lim, dl: braking_margin_bound(g, v, a, vl, lim, dl) + 1e-6) > TOL
+
+
+class Fixed(Controller):
+    """Commands one jerk."""
+
+    name = "fixed"
+
+    def __init__(self, config: ControllerConfig, jerk: float) -> None:
+        super().__init__(config)
+        self.jerk = jerk
+
+    def reset(self, obs: Observation) -> None:
+        pass
+
+    def step(self, obs: Observation) -> Command:
+        return Command(jerk=self.jerk, mode="inner")
+
+
+def _exact_accepts(obs: Observation, jerk: float, cfg: ControllerConfig, s_min: float, D_l: float) -> bool:
+    """The shield's acceptance test computed with the exact certificate only (the old code path)."""
+    lim, dt = cfg.limits, cfg.dt
+    J = lim.jerk_limit_at(obs.v)
+    lo, hi = max(-J, (lim.a_min - obs.a) / dt), min(J, (lim.a_max - obs.a) / dt)
+    if lo <= hi:
+        jerk = min(max(jerk, lo), hi)
+    v1 = obs.v + obs.a * dt + 0.5 * jerk * dt * dt
+    a1 = obs.a + jerk * dt
+    if v1 < 0.0:
+        v1, a1 = 0.0, 0.0
+    dx_f = max(obs.v * dt + 0.5 * obs.a * dt**2 + jerk * dt**3 / 6.0, 0.0)
+    t_l = min(dt, max(obs.v_l, 0.0) / D_l)
+    dx_l = max(obs.v_l, 0.0) * t_l - 0.5 * D_l * t_l**2
+    v_l1 = max(obs.v_l - D_l * dt, 0.0)
+    return braking_margin(obs.gap + dx_l - dx_f, v1, a1, v_l1, lim, D_l) - J * dt**3 >= s_min
+
+
+@settings(max_examples=1500, deadline=None, derandomize=True, suppress_health_check=[HealthCheck.too_slow])
+@given(gap=st.one_of(st.floats(0.0, 10.0), st.floats(0.0, 149.0)), v=speed, a=accel, v_l=speed,
+       jerk=st.one_of(st.just(-5.0), st.just(5.0), st.floats(-6.0, 6.0)), dt=st.floats(0.05, 0.2),
+       D_l=st.one_of(st.none(), st.floats(1.0, 6.0)), prof=st.sampled_from(PROFILE_NAMES))
+def test_shield_decisions_equal_the_exact_certificate(gap, v, a, v_l, jerk, dt, D_l, prof):
+    cfg = ControllerConfig(dt=dt, limits=PROFILES[prof])
+    shield_cfg = ShieldConfig(leader_decel=D_l)
+    shield = SafetyShield(Fixed(cfg, jerk), shield_cfg)
+    obs = Observation(0.0, v, a, gap, v_l, 0.0)
+    shield.reset(obs)
+    cmd = shield.step(obs)
+    want = _exact_accepts(obs, jerk, cfg, shield_cfg.s_min, shield.D_l)
+    assert (cmd.mode == "inner") == want
+    assert shield.cheap_hits + shield.exact_checks >= 1
+
+
+def test_cheap_path_is_taken_on_most_steps_of_steady_following():
+    lim = PROFILES["jis-d0801"]
+    cfg = ControllerConfig(dt=0.1, limits=lim, horizon=20)
+    ctrl = make_controller("mpc-qp", cfg)
+    assert isinstance(ctrl, SafetyShield)
+    leader = PiecewiseAccelLeader(20.0, (0.0, 10.0, 20.0), (0.0, 0.3, -0.3))
+    sc = Scenario(name="follow", v0=20.0, a0=0.0, gap0=40.0, leader=leader, duration=30.0, dt=0.1,
+                  limits=lim, controller="mpc-qp", config=cfg)
+    r = simulate(sc, ctrl)
+    steps = len(r.jerk_cmd) - 1
+    assert ctrl.cheap_hits >= 0.95 * steps
+    assert ctrl.exact_checks <= 0.05 * steps
