@@ -149,9 +149,12 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
             val = m.get(k)
             print(f"  {k:22s} {'-' if val is None else _fmt(val)}")
         print(f"  limit violations       {m['limit_violations']['total']}")
-        us = {k: sv[f"{k}_step_s"] * 1e6 for k in ("median", "p95", "max")}
+        us = {k: sv[f"{k}_step_s"] * 1e6 for k in ("median", "p95", "p99", "max")}
         print(f"  solver: failures {sv['failures']}, fallbacks {sv['fallbacks']}, median step "
-              f"{us['median']:.0f} us, p95 {us['p95']:.0f} us, max {us['max']:.0f} us")
+              f"{us['median']:.0f} us, p95 {us['p95']:.0f} us, p99 {us['p99']:.0f} us, max {us['max']:.0f} us")
+        budget = sv["step_budget_s"]
+        if budget is not None:
+            print(f"  steps over the {budget * 1e3:.3g} ms budget: {sv['over_budget_steps']} of {sv['steps']}")
     return EXIT_OK
 
 

@@ -19,7 +19,12 @@ if TYPE_CHECKING:
 
 FloatArray = npt.NDArray[np.float64]
 
-__all__ = ["MIN_SPEED_TIME_GAP", "SETTLE_GAP_TOL", "SETTLE_SPEED_TOL", "compute_metrics", "solver_stats"]
+__all__ = ["MIN_SPEED_TIME_GAP", "SETTLE_GAP_TOL", "SETTLE_SPEED_TOL", "STEP_BUDGET_FRACTION", "compute_metrics",
+           "solver_stats"]
+
+STEP_BUDGET_FRACTION = 0.2
+"""Default time budget of one controller step, as a fraction of the control period ``dt``
+(issue 12: the rest of the period belongs to sensing, actuation and everything else on the ECU)."""
 
 SETTLE_GAP_TOL = 1.0  # [m] |gap - S| within this (plus 5 % of S) counts as settled
 SETTLE_SPEED_TOL = 0.3  # [m/s] |v - v_l| within this counts as settled
@@ -139,7 +144,8 @@ def compute_metrics(
     return out
 
 
-def solver_stats(step_time: FloatArray, modes: Sequence[str], ctrl: object) -> dict[str, Any]:
+def solver_stats(step_time: FloatArray, modes: Sequence[str], ctrl: object,
+                 step_budget_s: float | None = None) -> dict[str, Any]:
     """Steps, failures, fallbacks and step-time statistics of a run.
 
     Parameters
@@ -152,14 +158,21 @@ def solver_stats(step_time: FloatArray, modes: Sequence[str], ctrl: object) -> d
         The controller after the run; its counters (``failures``, ``fallbacks``,
         ``clipped``, ``overrides``, ``emergencies``, ``bad_observations``,
         ``held_steps``) are read when it has them, else count 0.
+    step_budget_s : float, optional
+        Time budget of one controller step [s]; None: no budget (the
+        over-budget counts are then 0).
 
     Returns
     -------
     dict
         ``steps``, the counters, ``median_step_s``, ``p95_step_s``,
-        ``max_step_s`` [s] and ``modes`` (steps per mode).
+        ``max_step_s``, ``p99_step_s``, ``p999_step_s`` (99.9th percentile) [s],
+        ``step_budget_s`` [s] (or None), ``over_budget_steps`` (steps whose
+        time exceeded the budget, strictly), ``over_budget_share`` (those
+        steps / steps) and ``modes`` (steps per mode).
     """
     st = step_time
+    over = int(np.count_nonzero(st > step_budget_s)) if step_budget_s is not None else 0
     return {
         "steps": int(st.size),
         "failures": int(getattr(ctrl, "failures", 0)),
@@ -172,5 +185,11 @@ def solver_stats(step_time: FloatArray, modes: Sequence[str], ctrl: object) -> d
         "median_step_s": float(np.median(st)) if st.size else 0.0,
         "p95_step_s": float(np.percentile(st, 95)) if st.size else 0.0,
         "max_step_s": float(np.max(st)) if st.size else 0.0,
+        # The tail: a step that misses the control period is a failure whatever the median.
+        "p99_step_s": float(np.percentile(st, 99)) if st.size else 0.0,
+        "p999_step_s": float(np.percentile(st, 99.9)) if st.size else 0.0,
+        "step_budget_s": None if step_budget_s is None else float(step_budget_s),
+        "over_budget_steps": over,
+        "over_budget_share": over / st.size if st.size else 0.0,
         "modes": {m: modes.count(m) for m in sorted(set(modes))},
     }

@@ -69,7 +69,8 @@ class SimResult:
     metrics : dict
         Safety and comfort metrics (:func:`mpc_acc.closedloop.metrics.compute_metrics`).
     solver : dict
-        Solver statistics (:func:`~mpc_acc.closedloop.metrics.solver_stats`), the held/lost
+        Solver statistics (:func:`~mpc_acc.closedloop.metrics.solver_stats`: counters,
+        median, p95, p99, p99.9 and max step time, the steps over the step budget), the held/lost
         leader steps, and ``statuses``: how many steps reported each solver
         status (for mpc-qp the path that answered: ``"solved (closed form)"``,
         ``"solved (parametric KKT)"``, ``"solved (banded KKT)"``,

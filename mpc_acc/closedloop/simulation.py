@@ -18,18 +18,31 @@ from __future__ import annotations
 import math
 import time
 from collections.abc import Callable
+from typing import Literal
 
 import numpy as np
 
 from mpc_acc.closedloop.faults import SensorFaults
-from mpc_acc.closedloop.metrics import compute_metrics, solver_stats
+from mpc_acc.closedloop.metrics import STEP_BUDGET_FRACTION, compute_metrics, solver_stats
 from mpc_acc.closedloop.plant import Follower, FollowerState
 from mpc_acc.closedloop.result import SimResult, proper_headway
 from mpc_acc.closedloop.scenario import Scenario
 from mpc_acc.closedloop.sensor import Sensor
 from mpc_acc.controllers import Controller, make_controller
+from mpc_acc.errors import ParameterError
 
 __all__ = ["SimResult", "simulate"]
+
+
+def _step_budget(value: object, dt: float) -> float | None:
+    """The step budget [s] that ``simulate(step_budget_s=value)`` means (checked before the run, not after it)."""
+    if value is None:
+        return None
+    if isinstance(value, str) and value == "default":
+        return STEP_BUDGET_FRACTION * dt
+    if isinstance(value, bool) or not isinstance(value, int | float) or not (math.isfinite(value) and value > 0):
+        raise ParameterError(f"step_budget_s = {value!r} out of range (allowed: finite > 0, 'default' or None)")
+    return float(value)
 
 
 def simulate(
@@ -38,6 +51,7 @@ def simulate(
     progress: Callable[[int, int], None] | None = None,
     *,
     faults: SensorFaults | None = None,
+    step_budget_s: float | Literal["default"] | None = "default",
 ) -> SimResult:
     """Run ``scenario`` in closed loop.
 
@@ -53,12 +67,24 @@ def simulate(
         Sensor faults injected into the controller's observations
         (:mod:`mpc_acc.closedloop.faults`); the recorded gap and the collision
         check stay true.  None by default.
+    step_budget_s : float, "default" or None, optional
+        Time budget of one controller step [s], finite and > 0: the steps whose
+        wall time exceeded it are counted in ``solver["over_budget_steps"]`` and
+        ``solver["over_budget_share"]``.  ``"default"``:
+        :data:`~mpc_acc.closedloop.metrics.STEP_BUDGET_FRACTION` (20 %) of ``dt``;
+        None: no budget (both counts 0).  It only counts: the run is the same.
 
     Returns
     -------
     SimResult
         The arrays, metrics and solver statistics of the run.
+
+    Raises
+    ------
+    ParameterError
+        If ``step_budget_s`` is not None, ``"default"`` or a finite number > 0.
     """
+    budget = _step_budget(step_budget_s, scenario.dt)
     if controller is None or isinstance(controller, str):
         name = controller or scenario.controller
         ctrl = make_controller(name, scenario.config_for(name))
@@ -135,7 +161,7 @@ def simulate(
         accel_cmd=cols["acmd"], target_gap=proper_headway(scenario.config, cols["v"], cols["v_l"]),
         collision=collision_time is not None, limits=scenario.limits, dt=dt,
     )
-    stats = solver_stats(cols["st"], modes, ctrl)
+    stats = solver_stats(cols["st"], modes, ctrl, budget)
     stats["leader_held_steps"] = leader_faults.get("held", 0)
     stats["leader_lost_steps"] = leader_faults.get("lost", 0)
     stats["statuses"] = dict(sorted(statuses.items()))

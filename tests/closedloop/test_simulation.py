@@ -158,3 +158,70 @@ def test_minjerk_scalar_step_is_the_closed_form(v0, a0, xT, vT, aT, T):
     want = float(evaluate(quintic_coefficients(v0, a0, xT, vT, aT, T), h)[2])
     scale = abs(a0) + abs(aT) + (abs(xT) + abs(v0) * T) / T**2 + (abs(vT) + abs(v0)) / T
     assert abs(got - want) <= 1e-12 * scale
+
+
+class _ScriptedClock:
+    """A stand-in for the simulation's ``time`` module: step k takes exactly ``ticks[k] / 1024`` s.
+
+    The clock reads ``k + ticks[k] / 1024`` at the end of step k (dyadic, so the difference is exact).
+    """
+
+    def __init__(self, ticks):
+        self.ticks, self.calls = list(ticks), 0
+
+    def perf_counter(self):
+        k, end = divmod(self.calls, 2)
+        self.calls += 1
+        return float(k) + (self.ticks[k] / 1024.0 if end else 0.0)
+
+
+def test_step_time_tails_and_over_budget_count_on_known_step_times(problems_dir, monkeypatch):
+    # Step k takes (k % 10) / 1024 s; the budget 5/1024 s is exceeded (strictly) by the steps with k % 10 >= 6.
+    import mpc_acc.closedloop.simulation as simulation
+
+    ticks = [k % 10 for k in range(100)]
+    monkeypatch.setattr(simulation, "time", _ScriptedClock(ticks))
+    sc = load_scenario(problems_dir / "closed_loop_approach.toml", ["controller.name=minjerk",
+                                                                    "simulation.duration=10"])
+    res = simulate(sc, step_budget_s=5 / 1024)
+    sv = res.solver
+    np.testing.assert_array_equal(res.step_time, np.array(ticks) / 1024.0)
+    assert sv["over_budget_steps"] == 40 == int(np.sum(res.step_time > 5 / 1024))
+    assert sv["over_budget_share"] == 0.4 and sv["step_budget_s"] == 5 / 1024
+    assert sv["p99_step_s"] == pytest.approx(np.percentile(res.step_time, 99))
+    assert sv["p999_step_s"] == pytest.approx(np.percentile(res.step_time, 99.9))
+    assert sv["median_step_s"] <= sv["p95_step_s"] <= sv["p99_step_s"] <= sv["p999_step_s"] <= sv["max_step_s"]
+    assert sv["max_step_s"] == 9 / 1024
+    monkeypatch.setattr(simulation, "time", _ScriptedClock(ticks))
+    none = simulate(sc, step_budget_s=None).solver
+    assert none["step_budget_s"] is None and none["over_budget_steps"] == 0 and none["over_budget_share"] == 0.0
+
+
+def test_default_step_budget_is_a_fifth_of_dt_and_the_tails_are_ordered(problems_dir):
+    sc = load_scenario(problems_dir / "leader_brake.toml", ["simulation.duration=10", "simulation.dt=0.05"])
+    res = simulate(sc)
+    sv = res.solver
+    assert sv["step_budget_s"] == pytest.approx(0.2 * 0.05)
+    assert sv["over_budget_steps"] == int(np.sum(res.step_time > sv["step_budget_s"]))
+    assert sv["over_budget_share"] == sv["over_budget_steps"] / sv["steps"]
+    keys = ("median_step_s", "p95_step_s", "p99_step_s", "p999_step_s", "max_step_s")
+    vals = [sv[k] for k in keys]
+    assert all(np.isfinite(vals)) and vals == sorted(vals)
+
+
+@pytest.mark.parametrize("bad", [0.0, -1e-3, float("nan"), float("inf"), "fast", True])
+def test_bad_step_budget_is_refused_before_the_run(problems_dir, bad):
+    sc = load_scenario(problems_dir / "leader_brake.toml", ["simulation.duration=1"])
+    with pytest.raises(InputError, match="step_budget_s"):
+        simulate(sc, step_budget_s=bad)
+
+
+def test_simulate_cli_reports_the_tail_and_the_budget(problems_dir, capsys):
+    path = str(problems_dir / "leader_brake.toml")
+    assert main(["simulate", path, "--set", "simulation.duration=5", "--json"]) == 0
+    sv = json.loads(capsys.readouterr().out)["solver"]
+    for k in ("p99_step_s", "p999_step_s", "over_budget_steps", "over_budget_share", "step_budget_s"):
+        assert k in sv
+    assert main(["simulate", path, "--set", "simulation.duration=5"]) == 0
+    out = capsys.readouterr().out
+    assert "p99" in out and "max" in out and "steps over the 20 ms budget:" in out
