@@ -20,6 +20,9 @@ from mpc_acc.tools import bench
 from mpc_acc.tools.bench import BenchSettings, run_bench, write_outputs
 from mpc_acc.tools.bench.cases import bench_scenario
 from mpc_acc.tools.bench.dompc_ref import DoMpcController, mpc_qp_defaults
+from mpc_acc.tools.bench.report import markdown_report
+from mpc_acc.tools.bench.tails import random_trace, tail_runs, tail_scenario
+from mpc_acc.tools.bench.timing import step_time_stats
 
 # A simple following case: 1 m/s faster than a constant-speed leader, 4 m beyond the
 # headway, accelerating slightly. Every constraint stays inactive over the plan.
@@ -117,7 +120,15 @@ def test_cli_bench_short_writes_finite_outputs(tmp_path, capsys):
     assert "NaN" not in text and "Infinity" not in text
     data = json.loads(text)  # strict JSON: no NaN / Infinity tokens
     assert data["settings"]["horizons"] == [10] and data["mismatches"] == []
-    assert "Behaviour agreement" in capsys.readouterr().out
+    md = capsys.readouterr().out
+    assert "Behaviour agreement" in md
+    # The tails: every row has p99, p99.9 and the over-budget share, ordered; --short runs no tail cases.
+    assert "p95 / p99 / p99.9 / max step time [ms] (share of steps over the step budget" in md
+    assert "Step-time tails" not in md and data["tails"] == [] and data["settings"]["tails"] is False
+    for r in data["closed_loop"]:
+        assert r["median_s"] <= r["p95_s"] <= r["p99_s"] <= r["p999_s"] <= r["max_s"]
+        assert r["budget_s"] == pytest.approx(0.02) and 0.0 <= r["over_budget_share"] <= 1.0
+        assert r["over_budget_share"] == r["over_budget_steps"] / r["samples"]
 
 
 def test_cli_bench_rejects_bad_arguments(tmp_path, capsys):
@@ -188,3 +199,42 @@ def test_solve_path_names_are_the_status_enum():
 
     S = SolveStatus
     assert PATHS == (S.CLOSED_FORM, S.PARAMETRIC, S.BANDED, S.CACHED_KKT, S.OSQP)
+
+
+def test_step_time_stats_counts_exactly_the_steps_over_the_budget():
+    times = [k / 1024 for k in range(1000)]  # exact binary fractions: no rounding at the budget
+    st = step_time_stats(times, budget_s=900 / 1024)
+    assert st["over_budget_steps"] == 99 == int(np.sum(np.array(times) > 900 / 1024))  # strictly above
+    assert st["over_budget_share"] == 99 / 1000 and st["samples"] == 1000
+    assert st["p99_s"] == pytest.approx(np.percentile(times, 99))
+    assert st["p999_s"] == pytest.approx(np.percentile(times, 99.9))
+    assert st["median_s"] < st["p95_s"] < st["p99_s"] < st["p999_s"] < st["max_s"] == 999 / 1024
+    assert step_time_stats(times)["over_budget_steps"] == 0
+    empty = step_time_stats([], budget_s=0.01)
+    assert empty["samples"] == 0 and all(np.isnan(empty[k]) for k in ("p99_s", "p999_s", "over_budget_share"))
+
+
+def test_tail_cases_are_the_issues_runs_and_only_in_the_full_bench():
+    assert BenchSettings().tails and not BenchSettings.short().tails
+    us06 = tail_scenario("us06 dt=0.05")
+    assert us06.dt == 0.05 and us06.steps == 12_000 and us06.config.horizon == 50
+    brake = tail_scenario("leader_brake decel=5")
+    _, v_end, a_end = brake.leader.state(brake.duration)
+    assert brake.leader.state(6.0)[2] == -5.0 and v_end == 0.0 == a_end
+    rnd = tail_scenario("random_trace dt=0.05")
+    t, v = random_trace(rnd.duration, rnd.dt)
+    assert rnd.dt == 0.05 and rnd.steps == 6000 and rnd.leader.state(12.3)[1] == pytest.approx(np.interp(12.3, t, v))
+    np.testing.assert_array_equal(v, random_trace(rnd.duration, rnd.dt)[1])  # seeded: the same trace every run
+    assert np.all(np.abs(np.diff(v) / rnd.dt) < 2.0) and rnd.gap0 == rnd.config.headway(rnd.v0, rnd.v0)
+
+
+def test_tail_run_reports_ordered_finite_tails():
+    (r,) = tail_runs(("random_trace dt=0.05",))
+    keys = ("median_s", "p95_s", "p99_s", "p999_s", "max_s")
+    assert all(np.isfinite(r[k]) for k in keys) and [r[k] for k in keys] == sorted(r[k] for k in keys)
+    assert r["samples"] == 6000 and r["budget_s"] == pytest.approx(0.01) and not r["collision"]
+    assert sum(r["statuses"].values()) == 6000
+    md = markdown_report({"closed_loop": [], "machine": {"nproc": 2, "cpu": "x", "python": "3", "loadavg_at_start":
+                          [0.0, 0.0, 0.0]}, "batch": {"approaches_per_s": 1.0, "n": 1, "repeats": 1, "batch_s": 1.0},
+                          "collocation": {}, "tails": [r], "mismatches": []})
+    assert "| random_trace dt=0.05 | 50 | 0.05 | 6000 |" in md

@@ -10,8 +10,11 @@ Modules, one concept each:
 
 ========================= ===========================================================
 :mod:`.cases`             settings, the controllers compared, the shipped scenarios
-:mod:`.timing`            the timing harness: median, p95 and max step time; batch
+:mod:`.timing`            the timing harness: median, p95, p99, p99.9 and max step
+                          time and the share over the step budget; batch
                           throughput of the closed form; collocation solve times
+:mod:`.tails`             the tail runs: mpc-qp's worst steps on us06 at dt = 0.05,
+                          a leader braking at 5 m/s^2, a random trace
 :mod:`.agreement`         the behaviour check against do-mpc (open and closed loop)
 :mod:`.paths`             which mpc-qp solve path answers on the shipped scenarios
 :mod:`.report`            markdown tables, plot, ``bench.md/json/png``
@@ -27,7 +30,14 @@ What is measured
   every controller at every horizon N. The time of a step is the simulation's
   ``step_time`` (wall time of ``controller.step``); the first ``warmup_steps``
   steps of every repeat are dropped and the rest of all repeats pooled into
-  median, p95 and max.
+  median, p95, p99, p99.9 and max, and the share of steps over the step
+  budget (20 % of ``dt``, :func:`~mpc_acc.closedloop.simulation.simulate`'s default).
+* **Tails** (full benchmark only, not ``--short``). mpc-qp as users run it
+  (defaults, shield on, N = 50), once and whole, on the runs where issue 12
+  saw its worst steps: ``us06`` at ``dt = 0.05``, ``leader_brake`` with
+  ``leader.decel = 5`` (outside the envelope) and a smooth random trace
+  (:func:`~mpc_acc.tools.bench.tails.random_trace`, a seeded sum of sinusoids,
+  at ``dt = 0.05``); see :mod:`mpc_acc.tools.bench.tails`.
 * **Like with like.** mpc-qp runs with ``t_arrival_max = 0`` and mpc-nlp
   with ``engage_dv = 1e3`` (and its weights set to mpc-qp's), so that neither
   ever engages a time-scaled approach: both then solve the regulation problem
@@ -70,6 +80,7 @@ if TYPE_CHECKING:
     from mpc_acc.tools.bench.paths import PATH_SCENARIOS, PATHS, solve_paths
     from mpc_acc.tools.bench.report import markdown_report, write_outputs
     from mpc_acc.tools.bench.runner import add_arguments, main, run_bench, run_from_args
+    from mpc_acc.tools.bench.tails import TAIL_CASES, tail_runs
     from mpc_acc.tools.bench.timing import batch_throughput, collocation_times, machine_info
 
 __all__ = [
@@ -80,6 +91,7 @@ __all__ = [
     "OPEN_LOOP_TOL",
     "PATHS",
     "PATH_SCENARIOS",
+    "TAIL_CASES",
     "BenchSettings",
     "ControllerSpec",
     "add_arguments",
@@ -94,6 +106,7 @@ __all__ = [
     "run_bench",
     "run_from_args",
     "solve_paths",
+    "tail_runs",
     "write_outputs",
 ]
 
@@ -106,6 +119,7 @@ _WHERE = {
     "PATHS": "paths", "PATH_SCENARIOS": "paths", "solve_paths": "paths",
     "markdown_report": "report", "write_outputs": "report",
     "add_arguments": "runner", "main": "runner", "run_bench": "runner", "run_from_args": "runner",
+    "TAIL_CASES": "tails", "tail_runs": "tails",
     "batch_throughput": "timing", "collocation_times": "timing", "machine_info": "timing",
 }
 

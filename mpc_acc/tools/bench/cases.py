@@ -61,6 +61,9 @@ class BenchSettings:
     path_duration : float or None
         Length of the runs of the solve-path report
         (:func:`~mpc_acc.tools.bench.paths.solve_paths`) [s]; None: each scenario's own.
+    tails : bool
+        Also run the tail cases (:func:`~mpc_acc.tools.bench.tails.tail_runs`: us06
+        at dt = 0.05, a leader braking at 5 m/s^2, a random trace; tens of seconds).
     """
 
     horizons: tuple[int, ...] = (10, 25, 50, 100)
@@ -75,12 +78,13 @@ class BenchSettings:
     seed: int = 0
     open_loop: bool = True
     path_duration: float | None = None
+    tails: bool = True
 
     @classmethod
     def short(cls) -> BenchSettings:
-        """A few seconds of closed loop at N = 10 only (for CI)."""
+        """A few seconds of closed loop at N = 10 only, no tail runs (for CI)."""
         return cls(horizons=(10,), duration=2.0, repeats=1, warmup_steps=2, batch_size=10_000, batch_repeats=2,
-                   collocation_repeats=1, path_duration=5.0)
+                   collocation_repeats=1, path_duration=5.0, tails=False)
 
 
 @dataclass(frozen=True)

@@ -39,6 +39,29 @@ def _time_table(rows: list[Row], scen: str, title: str, cell: Any) -> list[str]:
     return lines
 
 
+def _share(r: Row) -> str:
+    share = r.get("over_budget_share", math.nan)
+    return "n/a" if share is None or not math.isfinite(share) else f"{100.0 * share:.2g}%"
+
+
+def _tail_cell(r: Row) -> str:
+    return (f"{_ms(r['p95_s'])} / {_ms(r.get('p99_s', math.nan))} / {_ms(r.get('p999_s', math.nan))} / "
+            f"{_ms(r['max_s'])} ({_share(r)})")
+
+
+def _tails_table(tails: list[Row]) -> list[str]:
+    lines = ["### Step-time tails of mpc-qp (defaults, shield on, whole runs, no warm-up dropped)", "",
+             "| run | N | dt [s] | steps | median [ms] | p95 [ms] | p99 [ms] | p99.9 [ms] | max [ms] "
+             "| budget [ms] | over budget |",
+             "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|"]
+    for r in tails:
+        lines.append(f"| {r['scenario']} | {r['N']} | {r['dt']:g} | {r['samples']} | {_ms(r['median_s'])} | "
+                     f"{_ms(r['p95_s'])} | {_ms(r['p99_s'])} | {_ms(r['p999_s'])} | {_ms(r['max_s'])} | "
+                     f"{_ms(r['budget_s'])} | {r['over_budget_steps']} ({_share(r)}) |")
+    lines.append("")
+    return lines
+
+
 def _agreement_table(rows: list[Row]) -> list[str]:
     lines = [f"### Behaviour agreement with the reference: open loop (|commanded jerk difference| on the "
              f"same observations [m/s^3]: at most {OPEN_LOOP_OVER_FRACTION:.0%} of the steps above "
@@ -99,8 +122,8 @@ def markdown_report(report: dict[str, Any]) -> str:
     for scen in dict.fromkeys(r["scenario"] for r in rows):
         lines += _time_table(rows, scen, "median step time [ms] (ratio to do-mpc at the same N)",
                              lambda r: f"{_ms(r['median_s'])} ({r['ratio_vs_dompc']:.3g}x)")
-        lines += _time_table(rows, scen, "p95 / p99 / max step time [ms]",
-                             lambda r: f"{_ms(r['p95_s'])} / {_ms(r.get('p99_s', math.nan))} / {_ms(r['max_s'])}")
+        lines += _time_table(rows, scen, "p95 / p99 / p99.9 / max step time [ms] (share of steps over the "
+                             "step budget, 20 % of dt)", _tail_cell)
     lines += _agreement_table(rows)
     lines += _reference_table(rows)
     b = report["batch"]
@@ -114,6 +137,8 @@ def markdown_report(report: dict[str, Any]) -> str:
     lines.append("")
     if report.get("paths"):
         lines += _paths_table(report["paths"])
+    if report.get("tails"):
+        lines += _tails_table(report["tails"])
     if report["mismatches"]:
         lines.append("**Behaviour mismatches:**")
         lines.append("")

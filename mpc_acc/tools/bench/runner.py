@@ -36,6 +36,7 @@ class _Report:
     batch: dict[str, Any] = field(default_factory=dict)
     collocation: dict[str, Any] = field(default_factory=dict)
     paths: list[dict[str, Any]] = field(default_factory=list)
+    tails: list[dict[str, Any]] = field(default_factory=list)
     mismatches: list[str] = field(default_factory=list)
     wall_s: float = 0.0
 
@@ -68,7 +69,8 @@ def run_bench(settings: BenchSettings | None = None,
     (:func:`~mpc_acc.tools.bench.cases.controller_specs`) is timed
     (:func:`~mpc_acc.tools.bench.timing.timed_run`), each MPC checked against
     its do-mpc reference (:mod:`~mpc_acc.tools.bench.agreement`); then the
-    solve-path report, the closed-form throughput and the collocation times.
+    solve-path report, the tail runs (:mod:`~mpc_acc.tools.bench.tails`, if
+    ``settings.tails``), the closed-form throughput and the collocation times.
 
     Parameters
     ----------
@@ -83,11 +85,13 @@ def run_bench(settings: BenchSettings | None = None,
         JSON-ready: ``settings``, ``machine``, ``closed_loop`` (one row per
         scenario, N and controller: step-time stats, metrics, ``ratio_vs_dompc``
         and ``agreement`` with its reference), ``batch``, ``collocation``,
-        ``paths`` (:func:`~mpc_acc.tools.bench.paths.solve_paths`), ``mismatches``, ``wall_s``.
+        ``paths`` (:func:`~mpc_acc.tools.bench.paths.solve_paths`), ``tails``
+        (:func:`~mpc_acc.tools.bench.tails.tail_runs`; empty without), ``mismatches``, ``wall_s``.
     """
     from mpc_acc.tools.bench.agreement import metric_agreement, open_loop_agreement
     from mpc_acc.tools.bench.cases import bench_scenario, controller_specs
     from mpc_acc.tools.bench.paths import solve_paths
+    from mpc_acc.tools.bench.tails import tail_runs
     from mpc_acc.tools.bench.timing import batch_throughput, collocation_times, machine_info, timed_run
 
     s = settings or BenchSettings()
@@ -125,6 +129,12 @@ def run_bench(settings: BenchSettings | None = None,
                                  f"{ag['max_abs_diff']:.2g}")
                 rep.closed_loop.append(row)
     rep.paths = solve_paths(duration=s.path_duration)
+    if s.tails:
+        rep.tails = tail_runs()
+        if progress is not None:
+            for r in rep.tails:
+                progress(f"tail {r['scenario']}: p99 {r['p99_s'] * 1e3:.3f} ms, max {r['max_s'] * 1e3:.3f} ms, "
+                         f"{r['over_budget_steps']} of {r['samples']} steps over budget")
     rep.batch = batch_throughput(s.batch_size, s.batch_repeats, s.seed)
     rep.collocation = collocation_times(s.collocation_problems, s.collocation_repeats)
     rep.wall_s = time.perf_counter() - t_start

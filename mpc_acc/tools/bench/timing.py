@@ -3,8 +3,8 @@
 * :func:`timed_run` builds a controller once and runs a scenario ``repeats``
   times; the time of a step is the simulation's ``step_time`` (wall time of
   ``controller.step``). The first ``warmup`` steps of every repeat are dropped
-  and the rest of all repeats pooled into median, p95 and max
-  (:func:`step_time_stats`).
+  and the rest of all repeats pooled into median, p95, p99, p99.9, max and
+  the share of steps over the step budget (:func:`step_time_stats`).
 * :func:`batch_throughput`: approaches per second of the closed form on a
   batch of random approaches, median of repeats.
 * :func:`collocation_times`: solve time of the collocation OCP, median of
@@ -31,13 +31,34 @@ if TYPE_CHECKING:
 __all__ = ["batch_throughput", "collocation_times", "machine_info", "step_time_stats", "timed_run"]
 
 
-def step_time_stats(times: list[float]) -> dict[str, float]:
-    """``median_s``, ``p95_s``, ``p99_s``, ``max_s`` [s] and ``samples`` of pooled step times (NaN and 0 when empty)."""
+def step_time_stats(times: list[float], budget_s: float | None = None) -> dict[str, Any]:
+    """Median, percentiles, max and the steps over a budget of pooled step times.
+
+    Parameters
+    ----------
+    times : list of float
+        Step times [s].
+    budget_s : float, optional
+        Step budget [s]; None: no budget (the over-budget counts are 0).
+
+    Returns
+    -------
+    dict
+        ``median_s``, ``p95_s``, ``p99_s``, ``p999_s`` (99.9th percentile),
+        ``max_s`` [s] (NaN when empty), ``samples``, ``budget_s`` [s] (or None),
+        ``over_budget_steps`` (times strictly above the budget) and
+        ``over_budget_share`` (of the samples; NaN when empty).
+    """
     arr = np.asarray(times, dtype=float)
+    over = int(np.count_nonzero(arr > budget_s)) if budget_s is not None else 0
+    tail = {"samples": int(arr.size), "budget_s": budget_s, "over_budget_steps": over,
+            "over_budget_share": over / arr.size if arr.size else math.nan}
     if arr.size == 0:
-        return {"median_s": math.nan, "p95_s": math.nan, "p99_s": math.nan, "max_s": math.nan, "samples": 0}
+        return {"median_s": math.nan, "p95_s": math.nan, "p99_s": math.nan, "p999_s": math.nan, "max_s": math.nan,
+                **tail}
     return {"median_s": float(np.median(arr)), "p95_s": float(np.percentile(arr, 95)),
-            "p99_s": float(np.percentile(arr, 99)), "max_s": float(arr.max()), "samples": int(arr.size)}
+            "p99_s": float(np.percentile(arr, 99)), "p999_s": float(np.percentile(arr, 99.9)),
+            "max_s": float(arr.max()), **tail}
 
 
 def timed_run(spec: ControllerSpec, sc: Scenario, repeats: int, warmup: int) -> dict[str, Any]:
@@ -47,11 +68,14 @@ def timed_run(spec: ControllerSpec, sc: Scenario, repeats: int, warmup: int) -> 
     -------
     dict
         ``build_s`` (construction time [s]), the :func:`step_time_stats` of
-        the pooled step times after ``warmup`` steps of every repeat, and the
+        the pooled step times after ``warmup`` steps of every repeat (budget:
+        the default step budget of :func:`~mpc_acc.closedloop.simulation.simulate`,
+        20 % of ``dt``), and the
         first run's ``metrics`` (:data:`~mpc_acc.tools.bench.agreement.METRICS`
         and ``collision``) and ``solver`` counts (``steps``, ``failures``,
         ``fallbacks``).
     """
+    from mpc_acc.closedloop.metrics import STEP_BUDGET_FRACTION
     from mpc_acc.closedloop.simulation import simulate
 
     t0 = time.perf_counter()
@@ -67,7 +91,8 @@ def timed_run(spec: ControllerSpec, sc: Scenario, repeats: int, warmup: int) -> 
             metrics = {k: res.metrics.get(k) for k in METRICS}
             solver = {k: res.solver.get(k) for k in ("steps", "failures", "fallbacks")}
             metrics["collision"] = bool(res.collision)
-    return {"build_s": build_s, **step_time_stats(times), "metrics": metrics, "solver": solver}
+    return {"build_s": build_s, **step_time_stats(times, STEP_BUDGET_FRACTION * sc.dt), "metrics": metrics,
+            "solver": solver}
 
 
 def batch_throughput(n: int = 1_000_000, repeats: int = 5, seed: int = 0) -> dict[str, Any]:
