@@ -57,6 +57,7 @@ class ProblemError(InputError):
         self.value = value
         self.allowed = allowed
         self.source = source
+        self.reason = reason
         where = f"{source}: " if source else ""
         if reason is not None:
             msg = f"{where}{field} = {value!r}: {reason} (allowed: {allowed})"

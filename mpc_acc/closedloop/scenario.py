@@ -203,15 +203,14 @@ def _model_options(v: dict[str, dict[str, Any]], dr: dict[str, Any], ct: dict[st
             options_class(sec).from_mapping(out[sec], owner=sec)
         except OptionError as exc:
             raise OptionError(f"{sec}.{exc.field.rsplit('.', 1)[-1]}", exc.value, exc.allowed, source,
-                              reason=f"out of range for {sec}") from None
+                              reason=exc.reason) from None
     own = ct["options"] or {}
     name = ct["name"]
     merged = {**out.get(name, {}), **own}
     try:
         options_class(name).from_mapping(merged, owner=name)
     except OptionError as exc:
-        raise OptionError(exc.field, exc.value, exc.allowed, source,
-                          reason=str(exc).split(": ", 1)[-1].split(" (allowed")[0]) from None
+        raise OptionError(exc.field, exc.value, exc.allowed, source, reason=exc.reason) from None
     if "shield" in own and not isinstance(own["shield"], bool):
         raise OptionError("controller.options.shield", own["shield"], "true or false", source)
     out[name] = merged
