@@ -1,0 +1,464 @@
+r"""A primal-dual interior-point method on mpc-qp's stage-ordered banded KKT system.
+
+The QP (deviation coordinates, :class:`~mpc_acc.controllers.mpc_qp.data.StepData`)::
+
+    min  1/2 x'Px + q'x   s.t.   E x = b  (initial state, dynamics),   l <= C x <= u  (every other row)
+
+Each finite bound is a one-sided constraint ``S_j x - h_j = t_j >= 0`` (``S_j =
++C_r`` for a lower bound, ``-C_r`` for an upper one) with multiplier ``z_j >= 0``.
+Every inequality row acts on the variables of one stage (a bound; the time-gap
+row on ``gap_k, v_k, s_k``; the set-speed row on ``v_k, sigma_k``; a slack), so
+the barrier term ``S' (z / t) S`` of the Newton system only adds to its stage's
+block of the Hessian. Ordered stage by stage, ``[multipliers of the three rows
+that define x_k, gap_k, v_k, a_k, s_k, sigma_k, u_k]``, the Newton (KKT) system
+``[[P + S'WS, E'], [E, 0]]`` is banded with kl = ku = 6 at any N: LAPACK's gbtrf
+factorises it in time linear in N (9N + 6 unknowns) and gbtrs solves it.
+
+The method is Mehrotra's predictor-corrector (one factorisation and two solves
+per iteration) from an infeasible start: the equality and inequality residuals
+shrink with the step length and vanish at the first full step. It stops when the
+stationarity, row and complementarity residuals are all below :data:`EPS_RES`
+and the mean complementarity below :data:`EPS_MU`; or after ``max_iter``
+iterations; or before an iteration that would end past the deadline. Every
+iteration does the same work on arrays of fixed size, so its cost is nearly
+constant (:meth:`BandedIpm.calibrate` measures it) and the iteration cap bounds
+a solve's time.
+
+The dual is returned in OSQP's convention (``P x + q + A'y = 0``, ``y < 0`` at
+a lower bound, ``y > 0`` at an upper one), so that the warm start and the
+active-set guess of the other paths read it as they read OSQP's.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass
+
+import numpy as np
+import numpy.typing as npt
+import scipy.sparse as sp
+from scipy.linalg.lapack import dgbtrf, dgbtrs
+
+from mpc_acc.controllers.mpc_qp.layout import QpLayout, RowKind
+
+try:  # scipy's compiled kernel, without scipy.sparse's ~5 us of dispatch per product
+    from scipy.sparse._sparsetools import csr_matvec as _csr_matvec
+except ImportError:  # pragma: no cover - a scipy without the private module
+    _csr_matvec = None
+
+__all__ = ["EPS_MU", "EPS_RES", "BandedIpm", "IpmResult"]
+
+FloatArray = npt.NDArray[np.float64]
+IntArray = npt.NDArray[np.intp]
+BoolArray = npt.NDArray[np.bool_]
+
+EPS_RES = 1e-9
+"""Residual tolerance: the rows [m, m/s, m/s^2, m/s^3] and the stationarity (relative to ``1 + |q|``)."""
+
+EPS_MU = 1e-11
+"""Tolerance of the mean complementarity ``t'z / (number of one-sided constraints)``."""
+
+INF_BOUND = 1e20
+"""A bound at or beyond this is no bound (OSQP's infinity is 1e30)."""
+
+STEP_TO_BOUNDARY = 0.995
+"""Fraction of the step to the boundary of the positive orthant that the corrector takes."""
+
+COLD_FLOOR = 1.0
+"""Least slack and multiplier of a cold start."""
+
+WARM_FLOOR = 1e-2
+"""Least slack and multiplier of a warm start (a point on the boundary would stall the method)."""
+
+
+@dataclass(frozen=True)
+class IpmResult:
+    """What :meth:`BandedIpm.solve` returns.
+
+    Attributes
+    ----------
+    x : ndarray, shape (n,)
+        Primal (deviation coordinates); the last iterate when not converged.
+    y : ndarray, shape (m,)
+        Dual in OSQP's convention.
+    iterations : int
+        Iterations run (one factorisation each).
+    converged : bool
+        Whether every tolerance was met (and the iterate is finite).
+    reason : str
+        ``"converged"``, ``"iteration cap"``, ``"deadline"`` or ``"numerical"``.
+    residual : float
+        The largest scaled residual of the last iterate.
+    """
+
+    x: FloatArray
+    y: FloatArray
+    iterations: int
+    converged: bool
+    reason: str
+    residual: float
+
+
+class _Csr:
+    """CSR arrays of a constant-structure matrix and its product kernel."""
+
+    __slots__ = ("data", "indices", "indptr", "shape")
+
+    def __init__(self, mat: sp.csr_matrix) -> None:
+        mat = sp.csr_matrix(mat)
+        mat.sort_indices()
+        self.indptr, self.indices = mat.indptr, mat.indices
+        self.data = np.asarray(mat.data, dtype=float)
+        self.shape = mat.shape
+
+    def mul(self, v: FloatArray, data: FloatArray | None = None) -> FloatArray:
+        """``M @ v`` (with other values ``data`` on the same structure, if given)."""
+        out = np.zeros(self.shape[0])
+        d = self.data if data is None else data
+        if _csr_matvec is None:  # pragma: no cover
+            return np.asarray(sp.csr_matrix((d, self.indices, self.indptr), shape=self.shape) @ v, dtype=float)
+        _csr_matvec(self.shape[0], self.shape[1], self.indptr, self.indices, d, v, out)
+        return out
+
+
+class _Sides:
+    """The one-sided constraints of one pattern of finite bounds (built once per pattern).
+
+    ``S`` (rows ``+-C_r``), ``S'``, the map ``G`` from the barrier weights ``z/t`` to
+    the Hessian entries ``S' W S`` (in :attr:`BandedIpm.pairs` order), and the rows
+    and signs of the sides.
+    """
+
+    __slots__ = ("G", "S", "St", "count", "lower", "row", "sign", "upper")
+
+    def __init__(self, C: sp.csr_matrix, ineq: IntArray, fin_l: BoolArray, fin_u: BoolArray,
+                 pair_index: dict[tuple[int, int], int]) -> None:
+        self.lower = ineq[fin_l]
+        self.upper = ineq[fin_u]
+        self.row = np.concatenate([self.lower, self.upper])
+        self.sign = np.concatenate([np.ones(self.lower.size), -np.ones(self.upper.size)])
+        self.count = self.row.size
+        S = sp.diags(self.sign) @ C[self.row]
+        S = sp.csr_matrix(S)
+        self.S = _Csr(S)
+        self.St = _Csr(S.T.tocsr())
+        g_r: list[int] = []
+        g_c: list[int] = []
+        g_v: list[float] = []
+        for j in range(self.count):
+            cols = S.indices[S.indptr[j]:S.indptr[j + 1]].tolist()
+            vals = S.data[S.indptr[j]:S.indptr[j + 1]].tolist()
+            for ci, vi in zip(cols, vals, strict=True):
+                for cj, vj in zip(cols, vals, strict=True):
+                    g_r.append(pair_index[(ci, cj)])
+                    g_c.append(j)
+                    g_v.append(vi * vj)
+        self.G = _Csr(sp.csr_matrix((g_v, (g_r, g_c)), shape=(len(pair_index), self.count)))
+
+
+class BandedIpm:
+    """Mehrotra's predictor-corrector on the banded KKT system of one :class:`QpLayout`.
+
+    Built once (the KKT ordering, the Hessian's pattern and their index maps);
+    the matrices' values come from the step's CSC data of P and A, so it solves
+    the very QP the other paths and OSQP solve.
+
+    Parameters
+    ----------
+    layout : QpLayout
+        The QP's structure.
+
+    Attributes
+    ----------
+    M, kl, ku : int
+        Order and bandwidths of the KKT system.
+    pairs : list of tuple
+        The Hessian's entries ``(i, j)`` (variables), both triangles.
+    iter_cost_s : float
+        Measured cost of one iteration [s] (:meth:`calibrate`; 0 before: no deadline
+        check ahead of an iteration).
+    """
+
+    def __init__(self, layout: QpLayout) -> None:
+        L = layout
+        N, n, m = L.N, L.n, L.m
+        self.layout = L
+        self.n, self.m = n, m
+        is_eq = np.zeros(m, dtype=bool)
+        for b in L.blocks.values():
+            if b.kind == RowKind.EQUALITY:
+                is_eq[b.rows] = True
+        self.eq = np.flatnonzero(is_eq)
+        self.ineq = np.flatnonzero(~is_eq)
+        # KKT unknowns, stage by stage: the rows that define x_k, x_k, the slacks of x_k, u_k.
+        seq: list[tuple[bool, int]] = []
+        for k in range(N + 1):
+            first = 0 if k == 0 else L.r_dyn + 3 * (k - 1)
+            seq += [(True, r) for r in range(first, first + 3)]
+            seq += [(False, 3 * k + i) for i in range(3)]
+            if k > 0:
+                seq += [(False, L.isg + k - 1), (False, L.isv + k - 1)]
+            if k < N:
+                seq += [(False, L.iu + k)]
+        self.M = M = len(seq)
+        pos_var = np.full(n, -1, dtype=np.intp)
+        pos_row = np.full(m, -1, dtype=np.intp)
+        for p, (is_row, i) in enumerate(seq):
+            (pos_row if is_row else pos_var)[i] = p
+        if np.any(pos_var < 0) or np.any(pos_row[self.eq] < 0):  # pragma: no cover - structural invariant
+            raise AssertionError("banded IPM: the KKT ordering misses a variable or an equality row")
+        self.var_pos = pos_var
+        self.eq_pos = pos_row[self.eq]
+
+        # The Hessian's pattern: P (both triangles) and every pair of columns of an inequality row.
+        P, A = L.P, L.A
+        p_col = np.repeat(np.arange(n), np.diff(P.indptr))
+        p_row = P.indices
+        a_col = np.repeat(np.arange(n), np.diff(A.indptr))
+        a_row = A.indices
+        C = sp.csc_matrix((L.A_vals[L.A_order], A.indices, A.indptr), shape=A.shape).tocsr()
+        pairs: dict[tuple[int, int], int] = {}
+        for i, j in zip(p_row.tolist(), p_col.tolist(), strict=True):
+            pairs.setdefault((i, j), len(pairs))
+            pairs.setdefault((j, i), len(pairs))
+        for r in self.ineq.tolist():
+            cols = C.indices[C.indptr[r]:C.indptr[r + 1]].tolist()
+            for ci in cols:
+                for cj in cols:
+                    pairs.setdefault((ci, cj), len(pairs))
+        self.pairs = list(pairs)
+        self._pair_index = pairs
+        self._C = C
+        nh = len(pairs)
+        pm_r = [pairs[(i, j)] for i, j in zip(p_row.tolist(), p_col.tolist(), strict=True)]
+        pm_r2 = [pairs[(j, i)] for i, j in zip(p_row.tolist(), p_col.tolist(), strict=True) if i != j]
+        pm_c = list(range(p_row.size)) + [e for e, (i, j) in enumerate(zip(p_row, p_col, strict=True)) if i != j]
+        self._Pmap = sp.csr_matrix((np.ones(len(pm_c)), (pm_r + pm_r2, pm_c)), shape=(nh, p_row.size))
+        h_rows = pos_var[np.array([i for i, _ in pairs], dtype=np.intp)]
+        h_cols = pos_var[np.array([j for _, j in pairs], dtype=np.intp)]
+        # The equality rows' entries of A, in both triangles of the KKT system.
+        eq_src = np.flatnonzero(is_eq[a_row])
+        e_rows = pos_row[a_row[eq_src]]
+        e_cols = pos_var[a_col[eq_src]]
+        self._eq_src = eq_src
+        r_all = np.concatenate([h_rows, e_rows, e_cols])
+        c_all = np.concatenate([h_cols, e_cols, e_rows])
+        self.kl = kl = int(np.max(r_all - c_all))
+        self.ku = ku = int(np.max(c_all - r_all))
+        ld = 2 * kl + ku + 1
+        self.shape = (ld, M)
+        # dgbtrf storage, column-major so that LAPACK works in place: K[i, j] at ab[kl + ku + i - j, j].
+        flat = (kl + ku + r_all - c_all) + c_all * ld
+        self._flat_h = flat[:nh]
+        self._flat_e = flat[nh:]
+        # E (equality rows of A) as CSR: the positions of its values in A's CSC data.
+        E_idx = sp.csc_matrix((eq_src + 1.0, A.indices[eq_src], np.searchsorted(eq_src, A.indptr)),
+                              shape=(m, n))[self.eq].tocsr()
+        E_idx.sort_indices()
+        self._E = (E_idx.indptr, E_idx.indices, E_idx.data.astype(np.intp) - 1, self.eq.size)
+        Et_idx = E_idx.T.tocsr()
+        Et_idx.sort_indices()
+        self._Et = (Et_idx.indptr, Et_idx.indices, Et_idx.data.astype(np.intp) - 1)
+        # The full symmetric P as CSR, its values gathered from the upper triangle's CSC data.
+        src = np.arange(1, p_row.size + 1, dtype=float)
+        upper = sp.csr_matrix((src, (p_row, p_col)), shape=(n, n))
+        lower = sp.csr_matrix((np.where(p_row != p_col, src, 0.0), (p_col, p_row)), shape=(n, n))
+        full = (upper + lower).tocsr()
+        full.eliminate_zeros()
+        full.sort_indices()
+        self._Pfull = (full.indptr, full.indices, full.data.astype(np.intp) - 1)
+        self._sides: dict[bytes, _Sides] = {}
+        self._P_key: FloatArray | None = None
+        self._P_vals: tuple[FloatArray, FloatArray] = (np.zeros(nh), np.zeros(0))
+        self._A_key: FloatArray | None = None
+        self._A_vals: tuple[FloatArray, FloatArray, FloatArray] = (np.zeros(self.shape, order="F"),
+                                                                   np.zeros(0), np.zeros(0))
+        self._ab = np.zeros(self.shape, order="F")
+        self._abf = self._ab.reshape(-1, order="F")  # a view (column-major)
+        self.iter_cost_s = 0.0
+
+    # ------------------------------------------------------------ per-step values
+
+    def _p_values(self, Px: FloatArray) -> tuple[FloatArray, FloatArray]:
+        """(P's part of the Hessian entries, values of the full symmetric P); cached by identity."""
+        if self._P_key is not Px:
+            self._P_vals = (np.asarray(self._Pmap @ Px, dtype=float), Px[self._Pfull[2]])
+            self._P_key = Px
+        return self._P_vals
+
+    def _a_values(self, Ax: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray]:
+        """(banded storage holding E's entries, values of E, of E'); cached by identity."""
+        if self._A_key is not Ax:
+            ab0 = np.zeros(self.shape, order="F")
+            vals = Ax[self._eq_src]
+            f = ab0.reshape(-1, order="F")
+            f[self._flat_e] = np.concatenate([vals, vals])
+            self._A_vals = (ab0, Ax[self._E[2]], Ax[self._Et[2]])
+            self._A_key = Ax
+        return self._A_vals
+
+    def sides(self, lb: FloatArray, ub: FloatArray) -> _Sides:
+        """The one-sided constraints of the finite bounds (cached by their pattern)."""
+        fin_l = lb[self.ineq] > -INF_BOUND
+        fin_u = ub[self.ineq] < INF_BOUND
+        key = fin_l.tobytes() + fin_u.tobytes()
+        s = self._sides.get(key)
+        if s is None:
+            if len(self._sides) >= 8:
+                self._sides.clear()
+            s = self._sides[key] = _Sides(self._C, self.ineq, fin_l, fin_u, self._pair_index)
+        return s
+
+    # ------------------------------------------------------------ the method
+
+    def solve(self, Px: FloatArray, Ax: FloatArray, q: FloatArray, lb: FloatArray, ub: FloatArray,
+              warm: tuple[FloatArray, FloatArray] | None = None, max_iter: int = 50,
+              deadline: float = math.inf) -> IpmResult:
+        """Solve ``min 1/2 x'Px + q'x, lb <= A x <= ub`` on the layout's structure.
+
+        Parameters
+        ----------
+        Px : ndarray
+            CSC values of the upper triangle of P (the layout's pattern).
+        Ax : ndarray
+            CSC values of A (the layout's pattern).
+        q : ndarray, shape (n,)
+            Linear cost.
+        lb, ub : ndarray, shape (m,)
+            Row bounds: equal on the equality rows; beyond :data:`INF_BOUND`: none.
+        warm : tuple of ndarray, optional
+            ``(x, y)``, a primal and an OSQP-convention dual to start from (slacks and
+            multipliers are kept at least :data:`WARM_FLOOR` from zero).
+        max_iter : int
+            Iteration cap.
+        deadline : float
+            A ``time.perf_counter()`` value: no iteration starts that would end after it
+            at the measured cost :attr:`iter_cost_s`.
+
+        Returns
+        -------
+        IpmResult
+        """
+        n, m = self.n, self.m
+        kl, ku = self.kl, self.ku
+        sd = self.sides(lb, ub)
+        S, St, G = sd.S, sd.St, sd.G
+        ns = sd.count
+        h = np.concatenate([lb[sd.lower], -ub[sd.upper]])
+        eq = self.eq
+        b = lb[eq]
+        Hp, Pv = self._p_values(Px)
+        ab0, Ev, Etv = self._a_values(Ax)
+        p_ptr, p_idx = self._Pfull[0], self._Pfull[1]
+        e_ptr, e_idx, _, meq = self._E
+        et_ptr, et_idx = self._Et[0], self._Et[1]
+        ab, abf, flat_h = self._ab, self._abf, self._flat_h
+        var_pos, eq_pos = self.var_pos, self.eq_pos
+        kernel = _csr_matvec
+        if kernel is None:  # pragma: no cover
+            raise RuntimeError("banded IPM: scipy.sparse._sparsetools.csr_matvec is not available")
+
+        def mul(ptr: IntArray, idx: IntArray, data: FloatArray, rows: int, cols: int, v: FloatArray) -> FloatArray:
+            out = np.zeros(rows)
+            kernel(rows, cols, ptr, idx, data, v, out)
+            return out
+
+        if warm is not None:
+            x = np.array(warm[0], dtype=float)
+            y = np.array(warm[1][eq], dtype=float)
+            floor = WARM_FLOOR
+            z = np.maximum(-sd.sign * warm[1][sd.row], floor)
+        else:
+            x = np.zeros(n)
+            y = np.zeros(meq)
+            floor = COLD_FLOOR
+            z = np.full(ns, floor)
+        t = np.maximum(S.mul(x) - h, floor)
+        scale_d = 1.0 + float(np.abs(q).max())
+        rhs = np.zeros(self.M)
+        cost = self.iter_cost_s
+        it = 0
+        reason = "iteration cap"
+        res = math.inf
+        while True:
+            rd = mul(p_ptr, p_idx, Pv, n, n, x) + q + mul(et_ptr, et_idx, Etv, n, meq, y) - St.mul(z)
+            re = mul(e_ptr, e_idx, Ev, meq, n, x) - b
+            ri = S.mul(x) - h - t
+            mu = float(t @ z) / ns if ns else 0.0
+            res = max(float(np.abs(rd).max()) / scale_d, float(np.abs(re).max()),
+                      float(np.abs(ri).max()) if ns else 0.0, mu * (EPS_RES / EPS_MU))
+            if res <= EPS_RES:
+                reason = "converged"
+                break
+            if it >= max_iter:
+                reason = "iteration cap"
+                break
+            if cost and time.perf_counter() + cost > deadline:
+                reason = "deadline"
+                break
+            it += 1
+            W = z / t
+            np.copyto(ab, ab0)
+            abf[flat_h] = Hp + G.mul(W)
+            lu, piv, info = dgbtrf(ab, kl, ku, overwrite_ab=1)
+            if info != 0:
+                reason = "numerical"
+                break
+            rhs[eq_pos] = -re
+            nrd = -rd
+
+            # Newton direction for the complementarity target rc (t z -> rc + t z):
+            # dz = (rc - z dt) / t, dt = S dx + ri; rct = rc / t.
+            def newton(rct: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
+                rhs[var_pos] = nrd - St.mul(W * ri - rct)
+                sol, _ = dgbtrs(lu, kl, ku, rhs, piv)
+                dx = sol[var_pos]
+                dt = S.mul(dx) + ri
+                return dx, sol[eq_pos], dt, rct - W * dt
+
+            dx, dy, dt, dz = newton(-z)  # affine: rc = -t z
+            ap = _step(t, dt)
+            ad = _step(z, dz)
+            mu_aff = float((t + ap * dt) @ (z + ad * dz)) / ns
+            sigma = (mu_aff / mu) ** 3 if mu > 0.0 else 0.0
+            dx, dy, dt, dz = newton((sigma * mu - dt * dz) / t - z)
+            ap = STEP_TO_BOUNDARY * _step(t, dt, cap=1.0 / STEP_TO_BOUNDARY)
+            ad = STEP_TO_BOUNDARY * _step(z, dz, cap=1.0 / STEP_TO_BOUNDARY)
+            if not (math.isfinite(ap) and math.isfinite(ad)) or not math.isfinite(float(dx.sum())):
+                reason = "numerical"
+                break
+            x += ap * dx
+            t += ap * dt
+            y += ad * dy
+            z += ad * dz
+        w = np.zeros(m)
+        np.add.at(w, sd.row, -sd.sign * z)
+        w[eq] = y
+        ok = reason == "converged" and math.isfinite(float(x.sum()))
+        return IpmResult(x, w, it, ok, reason if ok or reason != "converged" else "numerical", res)
+
+    def calibrate(self, Px: FloatArray, Ax: FloatArray, q: FloatArray, lb: FloatArray, ub: FloatArray,
+                  repeats: int = 5, margin: float = 1.5) -> float:
+        """Measure the cost of one iteration on a QP of this layout and keep it (:attr:`iter_cost_s`).
+
+        Solves it ``repeats`` times cold and keeps ``margin`` times the largest
+        per-iteration time of any solve; returns it [s].
+        """
+        self.iter_cost_s = 0.0
+        worst = 0.0
+        for _ in range(max(1, repeats)):
+            t0 = time.perf_counter()
+            r = self.solve(Px, Ax, q, lb, ub, max_iter=50)
+            el = time.perf_counter() - t0
+            worst = max(worst, el / max(1, r.iterations))
+        self.iter_cost_s = margin * worst
+        return self.iter_cost_s
+
+
+def _step(v: FloatArray, dv: FloatArray, cap: float = 1.0) -> float:
+    """The largest ``a <= cap`` with ``v + a dv >= 0`` (``v > 0``)."""
+    r = float((dv / v).min())
+    if r >= 0.0:
+        return cap
+    return min(cap, -1.0 / r)
