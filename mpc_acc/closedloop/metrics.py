@@ -156,7 +156,7 @@ def solver_stats(step_time: FloatArray, modes: Sequence[str], ctrl: object,
         The controller's mode at each step.
     ctrl : Controller
         The controller after the run; its counters (``failures``, ``fallbacks``,
-        ``clipped``, ``overrides``, ``emergencies``, ``bad_observations``,
+        ``deadline_misses``, ``clipped``, ``overrides``, ``emergencies``, ``bad_observations``,
         ``held_steps``) are read when it has them, else count 0.
     step_budget_s : float, optional
         Time budget of one controller step [s]; None: no budget (the
@@ -177,6 +177,7 @@ def solver_stats(step_time: FloatArray, modes: Sequence[str], ctrl: object,
         "steps": int(st.size),
         "failures": int(getattr(ctrl, "failures", 0)),
         "fallbacks": int(getattr(ctrl, "fallbacks", 0)),
+        "deadline_misses": int(getattr(ctrl, "deadline_misses", 0)),
         "clipped": int(getattr(ctrl, "clipped", 0)),
         "shield_overrides": int(getattr(ctrl, "overrides", 0)),
         "emergencies": int(getattr(ctrl, "emergencies", 0)),

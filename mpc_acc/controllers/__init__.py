@@ -55,7 +55,7 @@ DESCRIPTIONS: dict[str, str] = {
 }
 """Controller name -> one line (``mpc-acc list``)."""
 
-DEFAULT_SOLVER = {"mpc-qp": "osqp", "mpc-nlp": "ipopt"}
+DEFAULT_SOLVER = {"mpc-qp": "ipm", "mpc-nlp": "ipopt"}
 
 
 def controller_names() -> list[str]:
@@ -83,10 +83,10 @@ def options_class(name: str) -> type[Options]:
 
 
 def qp_solver_names() -> list[str]:
-    """QP backends mpc-qp accepts: ``osqp`` (direct) and every installed qpsolvers backend."""
+    """QP backends mpc-qp accepts: ``ipm`` (built in), ``osqp`` (direct) and every installed qpsolvers backend."""
     import qpsolvers
 
-    return ["osqp", *("osqp-qpsolvers" if s == "osqp" else s for s in sorted(qpsolvers.available_solvers))]
+    return ["ipm", "osqp", *("osqp-qpsolvers" if s == "osqp" else s for s in sorted(qpsolvers.available_solvers))]
 
 
 def validate_solver(controller: str, solver: str) -> str:
@@ -104,15 +104,17 @@ def validate_solver(controller: str, solver: str) -> str:
     if controller == "mpc-qp":
         import qpsolvers
 
-        # "osqp" is OSQP used directly; "osqp-qpsolvers" (or "qpsolvers:osqp") is OSQP
-        # through qpsolvers; any other qpsolvers backend by its own name.
-        if name == "osqp":
+        # "ipm" is the built-in banded interior point (the default), "osqp" OSQP used
+        # directly (both after the exact direct paths); "osqp-qpsolvers" (or
+        # "qpsolvers:osqp") is OSQP through qpsolvers; any other qpsolvers backend by its
+        # own name (solved cold, alone).
+        if name in ("ipm", "osqp"):
             return name
         bare = name.removeprefix("qpsolvers:").removesuffix("-qpsolvers")
         if bare in qpsolvers.available_solvers:
             return "osqp-qpsolvers" if bare == "osqp" else bare
         raise ParameterError(
-            f"solver {solver!r} is not available for mpc-qp (available: osqp, "
+            f"solver {solver!r} is not available for mpc-qp (available: ipm, osqp, "
             + ", ".join(sorted(qpsolvers.available_solvers)) + ")"
         )
     if name != default:

@@ -111,7 +111,8 @@ class ControllerConfig:
     detection_range : float
         A vehicle beyond this headway is ignored (free cruise) [m].
     solver : str
-        QP backend: ``"osqp"`` (direct) or any qpsolvers name; NLP: ``"ipopt"``.
+        QP backend: ``"ipm"`` (the built-in banded interior point, default), ``"osqp"``
+        (direct) or any qpsolvers name; NLP: ``"ipopt"``.
     arrival : {"fixed", "replan"}
         Arrival time fixed at engagement (shrinking horizon) or recomputed
         from p every step.
@@ -133,7 +134,7 @@ class ControllerConfig:
     p: float = 2.367
     v_set: float = 30.0
     detection_range: float = 150.0
-    solver: str = "osqp"
+    solver: str = "ipm"
     arrival: str = "fixed"
     options: dict[str, Any] = field(default_factory=dict)
 

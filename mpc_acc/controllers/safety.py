@@ -229,6 +229,11 @@ class SafetyShield(Controller):
         return int(getattr(self.inner, "failures", 0))
 
     @property
+    def deadline_misses(self) -> int:
+        """The inner controller's steps whose solve did not finish within its time budget."""
+        return int(getattr(self.inner, "deadline_misses", 0))
+
+    @property
     def fallbacks(self) -> int:
         """The inner controller's fallbacks, plus the shield's replacements of non-finite commands."""
         return int(getattr(self.inner, "fallbacks", 0)) + self.nan_commands

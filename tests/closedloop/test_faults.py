@@ -3,6 +3,7 @@ every fault is handled, counted, and the run goes on with finite commands."""
 
 from __future__ import annotations
 
+import math
 from dataclasses import replace
 
 import numpy as np
@@ -13,6 +14,7 @@ from mpc_acc.closedloop.leaders import ConstantSpeedLeader, PiecewiseAccelLeader
 from mpc_acc.closedloop.scenario import Scenario
 from mpc_acc.closedloop.simulation import simulate
 from mpc_acc.controllers import ControllerConfig, make_controller
+from mpc_acc.controllers.mpc_qp.ipm import IpmResult
 from mpc_acc.limits import PROFILES
 
 JIS = PROFILES["jis-d0801"]
@@ -104,17 +106,46 @@ class _NlpStatus:
         return {"return_status": self.status, "success": False, "iter_count": 100}
 
 
+def _ipm_fault(fault):
+    def solve(Px, Ax, q, lb, ub, warm=None, max_iter=50, deadline=math.inf):
+        n, m = q.size, lb.size
+        if fault == "iteration_limit":  # a finite but unconverged iterate
+            return IpmResult(np.zeros(n), np.zeros(m), max_iter, False, "iteration cap", 1.0)
+        return IpmResult(np.full(n, np.nan), np.full(m, np.nan), 3, False, "numerical", math.inf)
+    return solve
+
+
+@pytest.mark.parametrize("solver", ["osqp", "ipm"])
 @pytest.mark.parametrize("fault", ["iteration_limit", "infeasible"])
-def test_qp_solver_faults_in_closed_loop(monkeypatch, fault):
+def test_qp_solver_faults_in_closed_loop(monkeypatch, fault, solver):
     sc = _scenario("mpc-qp", gap0=26.0, leader=PiecewiseAccelLeader(20.0, (0.0, 5.0), (0.0, -2.0)))
-    # force every step through OSQP
-    cfg = replace(sc.config, options={"banded": 0, "fast_path": 0, "kkt_cache": 0})
+    # Every step through the last resort (OSQP or the interior point); no time budget, so that
+    # an unconverged solve is a solver failure whatever this machine's speed.
+    cfg = replace(sc.config, solver=solver, options={"banded": 0, "fast_path": 0, "kkt_cache": 0,
+                                                      "step_budget": 0.0})
     ctrl = make_controller("mpc-qp", cfg)
-    monkeypatch.setattr(ctrl.inner.paths["osqp"], "run",
-                        _qp_iteration_limit if fault == "iteration_limit" else _qp_infeasible)
+    if solver == "osqp":
+        monkeypatch.setattr(ctrl.inner.paths["osqp"], "run",
+                            _qp_iteration_limit if fault == "iteration_limit" else _qp_infeasible)
+    else:
+        monkeypatch.setattr(ctrl.inner.paths["ipm"].ipm, "solve", _ipm_fault(fault))
     r = simulate(replace(sc, config=cfg), ctrl)
     assert _finite(r) and not r.collision
-    assert r.solver["failures"] > 0 and r.solver["fallbacks"] > 0
+    assert r.solver["failures"] > 0 and r.solver["fallbacks"] == r.solver["failures"]
+    assert r.solver["deadline_misses"] == 0
+
+
+def test_deadline_misses_are_counted_and_fall_back(monkeypatch):
+    # A budget too small for one interior-point iteration: every step that reaches it is a
+    # deadline miss (not a solver failure), answered by the certified fallback; the run goes on.
+    sc = _scenario("mpc-qp", gap0=26.0, leader=PiecewiseAccelLeader(20.0, (0.0, 5.0), (0.0, -2.0)), duration=8.0)
+    cfg = replace(sc.config, options={"banded": 0, "fast_path": 0, "kkt_cache": 0, "step_budget": 1e-6})
+    ctrl = make_controller("mpc-qp", cfg)
+    r = simulate(replace(sc, config=cfg), ctrl)
+    s = r.solver
+    assert _finite(r) and not r.collision
+    assert s["deadline_misses"] == s["steps"] and s["failures"] == 0
+    assert s["fallbacks"] == s["steps"] and set(r.modes) <= {"fallback", "emergency"}
 
 
 @pytest.mark.parametrize("status", ["Maximum_Iterations_Exceeded", "Infeasible_Problem_Detected"])

@@ -83,6 +83,7 @@ Options: :class:`~mpc_acc.controllers.mpc_qp.options.MpcQpOptions` (``config.opt
 from __future__ import annotations
 
 import math
+import time
 from typing import Any, ClassVar
 
 import numpy as np
@@ -103,18 +104,26 @@ from mpc_acc.controllers.mpc_qp.paths import (
     BandedPath,
     CachedKktPath,
     ClosedFormPath,
+    IpmPath,
     OsqpPath,
     ParametricPath,
     QpSolversPath,
 )
 from mpc_acc.controllers.mpc_qp.plan import Plan
-from mpc_acc.controllers.mpc_qp.solution import SolvePath
+from mpc_acc.controllers.mpc_qp.solution import SolvePath, SolveStatus, Stage
 from mpc_acc.controllers.mpc_qp.warm import ActiveSet, SolutionMemory
 from mpc_acc.errors import ParameterError
 
 __all__ = ["MpcQpController", "Plan", "leader_prediction"]
 
 _LEADER, _HELD, _LOST = LeaderStatus.LEADER, LeaderStatus.HELD, LeaderStatus.LOST
+_DEADLINE = SolveStatus.DEADLINE
+
+SOLVE_SHARE = 0.8
+"""Share of the step budget the solve chain may use (the rest: the command, the shield, the loop)."""
+
+CALIBRATION_OBSERVATION = (0.0, 20.0, 0.0, 40.0, 20.0, 0.0)
+"""``(t, v, a, gap, v_l, a_l)`` of the QP the interior point's iteration cost is measured on."""
 
 
 def _command(jerk: float, mode: str, ok: bool, info: dict[str, Any]) -> Command:
@@ -131,9 +140,11 @@ def _command(jerk: float, mode: str, ok: bool, info: dict[str, Any]) -> Command:
 
 
 def resolve_solver(name: str) -> tuple[str, str]:
-    """Map ``config.solver`` to (backend kind ``"osqp"`` or ``"qpsolvers"``, qpsolvers name)."""
+    """Map ``config.solver`` to (backend kind ``"ipm"``, ``"osqp"`` or ``"qpsolvers"``, qpsolvers name)."""
     import qpsolvers
 
+    if name == "ipm":
+        return "ipm", "ipm"
     avail = list(qpsolvers.available_solvers)
     if name == "osqp":
         try:
@@ -147,7 +158,7 @@ def resolve_solver(name: str) -> tuple[str, str]:
     if qp_name not in avail:
         raise ParameterError(
             f"controller.solver = {name!r} unknown or not installed "
-            f"(allowed: 'osqp', 'osqp-qpsolvers' or one of qpsolvers.available_solvers = {avail})"
+            f"(allowed: 'ipm', 'osqp', 'osqp-qpsolvers' or one of qpsolvers.available_solvers = {avail})"
         )
     return "qpsolvers", qp_name
 
@@ -188,6 +199,7 @@ class MpcQpController(Controller):
         super().__init__(config)
         self.failures = 0
         self.fallbacks = 0
+        self.deadline_misses = 0
         o = self.options = MpcQpOptions.from_mapping(config.options, owner=self.name)
         backend, qp_name = resolve_solver(config.solver)
         lim = config.limits
@@ -201,12 +213,12 @@ class MpcQpController(Controller):
         self._jl0 = float(lim.jerk_values[0])
         self._hw = Headway.from_config(config)
         self._layout = QpLayout(config.horizon, tg_plan)
-        osqp_backend = backend == "osqp"
-        self._data = StepData(self._layout, config, o, tg_plan, fast_path=o.fast_path and osqp_backend)
+        direct = backend in ("ipm", "osqp")  # the exact direct paths, then the last resort
+        self._data = StepData(self._layout, config, o, tg_plan, fast_path=o.fast_path and direct)
         self._memory = SolutionMemory(self._layout)
         self.paths: dict[str, SolvePath] = {}
         parametric: ParametricPath | None = None
-        if osqp_backend:
+        if direct:
             banded = BandedPath(self._data, self._memory, o.banded_iter)
             # A speed-dependent jerk limit moves the jerk bounds every step: no map then.
             if o.banded and o.parametric and self._jl_const:
@@ -219,14 +231,33 @@ class MpcQpController(Controller):
             kkt = CachedKktPath(self._data, self._memory) if o.kkt_cache else None
             if kkt is not None:
                 self.paths["cached_kkt"] = kkt
-            self.paths["osqp"] = OsqpPath(self._data, self._memory, o, kkt, banded if o.banded else None)
+            if backend == "ipm":
+                self.paths["ipm"] = IpmPath(self._data, self._memory, o.ipm_max_iter,
+                                            calibration=self._calibration_step(config, o, tg_plan))
+            else:
+                self.paths["osqp"] = OsqpPath(self._data, self._memory, o, kkt, banded if o.banded else None)
         else:
             self.paths["qpsolvers"] = QpSolversPath(self._data, self._memory, qp_name)
         self._chain = SolveChain(list(self.paths.values()), parametric)
+        self._budget = o.step_budget * config.dt if direct and o.step_budget > 0.0 else math.inf
+        self._solve_budget = SOLVE_SHARE * self._budget
         self._leader = LeaderMemory(o.hold_steps, config.detection_range, config.dt)
         self._engagement = Engagement(config.p, o.t_arrival_max, o.reengage_dv, replan=config.arrival == "replan",
                                       remaining="arrival")
         self.reset_state()
+
+    def _calibration_step(self, config: ControllerConfig, o: MpcQpOptions, tg_plan: float) -> StepData | None:
+        """A typical QP of this controller (steady following at 20 m/s), to time the interior point on.
+
+        A StepData of its own, so that the controller's caches are untouched.
+        """
+        if o.step_budget <= 0.0:
+            return None
+        cal = StepData(self._layout, config, o, tg_plan, fast_path=False)
+        t, v, a, gap, v_l, a_l = CALIBRATION_OBSERVATION
+        cal.begin(t, v, a, gap, v_l, a_l, True, 0.0, config.v_set, None)
+        cal.advance(Stage.MATRICES)
+        return cal
 
     # -------------------------------------------------------------- read-only views
 
@@ -296,6 +327,7 @@ class MpcQpController(Controller):
         self._leader.reset(obs)
         self.failures = 0
         self.fallbacks = 0
+        self.deadline_misses = 0
 
     def _reaching_time(self, v: float, gap: float, v_l: float) -> float:
         """``p L / dv`` capped at ``t_arrival_max``, or 0 when undefined (dv <= 0 or L <= 0)."""
@@ -350,6 +382,7 @@ class MpcQpController(Controller):
 
     def step(self, obs: Observation) -> Command:
         """The jerk for the step starting at ``obs.t`` (never NaN, never raises for a solver problem)."""
+        t_start = time.perf_counter()
         cfg = self.config
         self._step_no += 1
         mem = self._leader
@@ -380,11 +413,14 @@ class MpcQpController(Controller):
             err = "non-finite follower state"
         else:
             prev = self._last_plan if self._last_plan is not None and self._last_plan.ok else None
+            self._data.deadline = t_start + self._solve_budget
             try:
                 plan = self._plan(obs.t, v0, a0, gap, v_l, a_l, leader, t_rem, v_set, prev)
             except Exception as exc:  # a solver problem must never escape step()
                 err = f"{type(exc).__name__}: {exc}"
                 plan = None
+            finally:
+                self._data.deadline = math.inf  # plan() and other callers have no budget
         a_now = a0 if a0 is not None else 0.0
         v_now = v0 if v0 is not None else 0.0
         t_arr = eng.t_arrival if (leader and eng.t_arrival is not None) else math.nan
@@ -402,7 +438,10 @@ class MpcQpController(Controller):
             info["mode"] = mode
             return _command(self._clip(float(plan.jerk[0]), v_now, a_now), mode, True, info)
 
-        self.failures += 1
+        if plan is not None and plan.status == _DEADLINE:
+            self.deadline_misses += 1  # in time, but no optimum: not a solver failure
+        else:
+            self.failures += 1
         self.fallbacks += 1
         jerk = self._fallback(obs.t, v_now, a_now, gap if leader else math.inf, v_l)
         info["mode"] = "fallback"

@@ -132,6 +132,7 @@ class StepData:
         L = layout
         self._acc, self._jerk, self._tg, self._vset = (L.rows("accel"), L.rows("jerk"), L.rows("time_gap"),
                                                        L.rows("v_set"))
+        self._vmin = L.rows("v_min")
         self._gap_dyn = slice(L.r_dyn, L.r_dyn + 3 * N, 3)
         self.P_vals = L.P_vals.copy()
         self.A_vals = L.A_vals.copy()
@@ -157,8 +158,12 @@ class StepData:
         self.bounds_key: tuple[bool, float] | None = None
         """``(leader, v_set)`` the soft rows' bounds hold."""
         self.acc_plain = False
+        self.v_plain = True
+        """Whether the speed rows hold the plain ``v >= 0`` (not the relaxed reachable speed)."""
         """Whether the acceleration rows hold the plain limits (not the relaxed reach)."""
         self.stage = Stage.MATRICES
+        self.deadline = math.inf
+        """``time.perf_counter()`` value by which the step's solve must end (``step_budget``; inf: none)."""
         self.param_key: tuple[float, int, float, int, float] | None = None
         self.Px: FloatArray = self.P_vals[L.P_order]
         self.Ax: FloatArray = self.A.data.copy()
@@ -234,6 +239,7 @@ class StepData:
             ub[self._vset] = self.v_set
             self.bounds_key = (leader, self.v_set)
         reach = self.reach
+        jla: FloatArray | None = None
         if not self.jl_const:  # a constant jerk limit is written once (__init__)
             # Jerk limit at the largest planned speed of each stage (previous plan's speeds,
             # else the current speed held).
@@ -250,8 +256,45 @@ class StepData:
             lb[self._acc] = np.minimum(self.a_min, a0 + reach)
             ub[self._acc] = np.maximum(self.a_max, a0 - reach)
             self.acc_plain = inside
+        # Speed rows v_k >= 0, relaxed to the fastest speed reachable at each stage end when even
+        # that is negative: braking hard near a stop, the jerk limit cannot undo the deceleration
+        # in time and the QP would have no solution (the plant stops at zero speed anyway).
+        floor = self.speed_floor(jla)
+        if floor is not None:
+            lb[self._vmin] = floor
+            self.v_plain = False
+        elif not self.v_plain:
+            lb[self._vmin] = 0.0
+            self.v_plain = True
         self.xl, self.vl, self.al = xl, vl, al
         self.stage = Stage.BOUNDS
+
+    def speed_floor(self, jerk_limits: FloatArray | None = None) -> FloatArray | None:
+        """The relaxed lower bounds of the speed rows, or None when ``v_k >= 0`` is feasible.
+
+        The fastest speeds any plan can reach at the stage ends come from the largest
+        jerk the limits allow (``jerk_limits`` per stage, default the constant limit),
+        the acceleration rising to ``a_max``. When one of them is negative (braking hard
+        near a stop) ``v_k >= 0`` has no solution and the bounds become ``min(0, v_k)``,
+        which that plan meets; otherwise the plain bounds stay. Needs the grid only.
+        """
+        v0, a0 = self.v0, self.a0
+        jl_min = self.jl0 if jerk_limits is None else float(np.min(jerk_limits))
+        if a0 >= 0.0 or v0 - a0 * a0 / (2.0 * jl_min) >= 0.0:
+            return None  # even the slowest recovery of the deceleration ends above zero speed
+        hs = self.hs
+        out = np.empty(self.N)
+        v, a, a_top = v0, a0, max(self.a_max, a0)
+        for k in range(self.N):
+            h = float(hs[k])
+            jl = self.jl0 if jerk_limits is None else float(jerk_limits[k])
+            u = min(jl, (a_top - a) / h)
+            v += a * h + 0.5 * u * h * h
+            a += u * h
+            out[k] = v
+        if float(out.min()) >= 0.0:
+            return None
+        return np.minimum(0.0, out)
 
     def _matrices(self) -> None:
         """P and A values and the bounds in deviation coordinates (``Stage.MATRICES``)."""

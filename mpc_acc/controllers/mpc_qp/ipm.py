@@ -68,8 +68,11 @@ STEP_TO_BOUNDARY = 0.995
 COLD_FLOOR = 1.0
 """Least slack and multiplier of a cold start."""
 
-WARM_FLOOR = 1e-2
-"""Least slack and multiplier of a warm start (a point on the boundary would stall the method)."""
+WARM_FLOOR = 1.0
+"""Least slack and multiplier of a warm start. A point near the boundary stalls the method:
+measured on 1,043 QPs that OSQP answered on leader_brake (decel 3, 5, 8), cut_in and us06, the
+iterations were (median / p99 / max) 7 / 30 / 99+ with 1e-2, 8 / 20 / 47 with 0.1, 9 / 16 / 24
+with 1.0 and 11 / 24 / 30 cold."""
 
 
 @dataclass(frozen=True)
@@ -368,29 +371,46 @@ class BandedIpm:
             x = np.array(warm[0], dtype=float)
             y = np.array(warm[1][eq], dtype=float)
             floor = WARM_FLOOR
-            z = np.maximum(-sd.sign * warm[1][sd.row], floor)
+            z0 = np.maximum(-sd.sign * warm[1][sd.row], floor)
         else:
             x = np.zeros(n)
             y = np.zeros(meq)
             floor = COLD_FLOOR
-            z = np.full(ns, floor)
-        t = np.maximum(S.mul(x) - h, floor)
+            z0 = np.full(ns, floor)
+        # Slacks and multipliers in one buffer (and their steps in another): the ratio test
+        # and the update are then one operation each.
+        tz = np.empty(2 * ns)
+        dtz = np.empty(2 * ns)
+        t, z = tz[:ns], tz[ns:]
+        dt, dz = dtz[:ns], dtz[ns:]
+        z[:] = z0
+        Sx = S.mul(x)
+        t[:] = np.maximum(Sx - h, floor)
+
+        def residuals() -> tuple[FloatArray, FloatArray, FloatArray]:
+            rd_ = mul(p_ptr, p_idx, Pv, n, n, x) + q + mul(et_ptr, et_idx, Etv, n, meq, y) - St.mul(z)
+            return rd_, mul(e_ptr, e_idx, Ev, meq, n, x) - b, S.mul(x) - h - t
+
+        rd, re, ri = residuals()
         scale_d = 1.0 + float(np.abs(q).max())
         rhs = np.zeros(self.M)
         cost = self.iter_cost_s
         it = 0
         reason = "iteration cap"
         res = math.inf
+        exact = False  # whether the residuals are recomputed every iteration
         while True:
-            rd = mul(p_ptr, p_idx, Pv, n, n, x) + q + mul(et_ptr, et_idx, Etv, n, meq, y) - St.mul(z)
-            re = mul(e_ptr, e_idx, Ev, meq, n, x) - b
-            ri = S.mul(x) - h - t
             mu = float(t @ z) / ns if ns else 0.0
-            res = max(float(np.abs(rd).max()) / scale_d, float(np.abs(re).max()),
-                      float(np.abs(ri).max()) if ns else 0.0, mu * (EPS_RES / EPS_MU))
-            if res <= EPS_RES:
-                reason = "converged"
-                break
+            if mu <= EPS_MU or exact:
+                # The residuals below are updated by (1 - step) each iteration, which is exact
+                # up to the rounding of the linear solves: recompute them before stopping.
+                rd, re, ri = residuals()
+                res = max(float(np.abs(rd).max()) / scale_d, float(np.abs(re).max()),
+                          float(np.abs(ri).max()) if ns else 0.0, mu * (EPS_RES / EPS_MU))
+                if res <= EPS_RES:
+                    reason = "converged"
+                    break
+                exact = True  # not there yet: from now on, the exact residuals every iteration
             if it >= max_iter:
                 reason = "iteration cap"
                 break
@@ -407,31 +427,39 @@ class BandedIpm:
                 break
             rhs[eq_pos] = -re
             nrd = -rd
-
-            # Newton direction for the complementarity target rc (t z -> rc + t z):
-            # dz = (rc - z dt) / t, dt = S dx + ri; rct = rc / t.
-            def newton(rct: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
-                rhs[var_pos] = nrd - St.mul(W * ri - rct)
-                sol, _ = dgbtrs(lu, kl, ku, rhs, piv)
-                dx = sol[var_pos]
-                dt = S.mul(dx) + ri
-                return dx, sol[eq_pos], dt, rct - W * dt
-
-            dx, dy, dt, dz = newton(-z)  # affine: rc = -t z
-            ap = _step(t, dt)
-            ad = _step(z, dz)
-            mu_aff = float((t + ap * dt) @ (z + ad * dz)) / ns
+            Wri = W * ri
+            # Predictor (affine): complementarity target 0, i.e. dz = -z - W dt.
+            rhs[var_pos] = nrd - St.mul(Wri + z)
+            sol, _ = dgbtrs(lu, kl, ku, rhs, piv)
+            np.add(S.mul(sol[var_pos]), ri, out=dt)
+            np.multiply(W, dt, out=dz)
+            np.subtract(-z, dz, out=dz)
+            aa = _step(tz, dtz)
+            mu_aff = float((t + aa * dt) @ (z + aa * dz)) / ns
             sigma = (mu_aff / mu) ** 3 if mu > 0.0 else 0.0
-            dx, dy, dt, dz = newton((sigma * mu - dt * dz) / t - z)
-            ap = STEP_TO_BOUNDARY * _step(t, dt, cap=1.0 / STEP_TO_BOUNDARY)
-            ad = STEP_TO_BOUNDARY * _step(z, dz, cap=1.0 / STEP_TO_BOUNDARY)
-            if not (math.isfinite(ap) and math.isfinite(ad)) or not math.isfinite(float(dx.sum())):
+            # Corrector: target sigma mu, with the predictor's second-order term; rct = rc / t.
+            rct = (sigma * mu - dt * dz) / t - z
+            rhs[var_pos] = nrd - St.mul(Wri - rct)
+            sol, _ = dgbtrs(lu, kl, ku, rhs, piv)
+            dx = sol[var_pos]
+            np.add(S.mul(dx), ri, out=dt)
+            np.multiply(W, dt, out=dz)
+            np.subtract(rct, dz, out=dz)
+            # One step length for primal and dual: in a QP the stationarity residual couples
+            # them (P dx), and separate lengths can stall the method.
+            a = STEP_TO_BOUNDARY * _step(tz, dtz, cap=1.0 / STEP_TO_BOUNDARY)
+            if not math.isfinite(a) or not math.isfinite(float(dx.sum())):
                 reason = "numerical"
                 break
-            x += ap * dx
-            t += ap * dt
-            y += ad * dy
-            z += ad * dz
+            x += a * dx
+            y += a * sol[eq_pos]
+            tz += a * dtz
+            # Every residual is linear in the iterate and the Newton step zeroes it: one step of
+            # length a scales each by (1 - a).
+            keep = 1.0 - a
+            rd *= keep
+            re *= keep
+            ri *= keep
         w = np.zeros(m)
         np.add.at(w, sd.row, -sd.sign * z)
         w[eq] = y
@@ -439,26 +467,28 @@ class BandedIpm:
         return IpmResult(x, w, it, ok, reason if ok or reason != "converged" else "numerical", res)
 
     def calibrate(self, Px: FloatArray, Ax: FloatArray, q: FloatArray, lb: FloatArray, ub: FloatArray,
-                  repeats: int = 5, margin: float = 1.5) -> float:
+                  repeats: int = 5, margin: float = 2.0) -> float:
         """Measure the cost of one iteration on a QP of this layout and keep it (:attr:`iter_cost_s`).
 
-        Solves it ``repeats`` times cold and keeps ``margin`` times the largest
-        per-iteration time of any solve; returns it [s].
+        One solve first builds the caches of this pattern of bounds (not timed); then
+        ``repeats`` cold solves are timed and ``margin`` times the median
+        per-iteration time is kept (the median: one preempted solve must not shrink
+        every later cap); returns it [s].
         """
         self.iter_cost_s = 0.0
-        worst = 0.0
+        self.solve(Px, Ax, q, lb, ub, max_iter=50)
+        per: list[float] = []
         for _ in range(max(1, repeats)):
             t0 = time.perf_counter()
             r = self.solve(Px, Ax, q, lb, ub, max_iter=50)
-            el = time.perf_counter() - t0
-            worst = max(worst, el / max(1, r.iterations))
-        self.iter_cost_s = margin * worst
+            per.append((time.perf_counter() - t0) / max(1, r.iterations))
+        self.iter_cost_s = margin * float(np.median(per))
         return self.iter_cost_s
 
 
 def _step(v: FloatArray, dv: FloatArray, cap: float = 1.0) -> float:
     """The largest ``a <= cap`` with ``v + a dv >= 0`` (``v > 0``)."""
-    r = float((dv / v).min())
+    r = float((dv / v).min()) if v.size else 0.0
     if r >= 0.0:
         return cap
     return min(cap, -1.0 / r)

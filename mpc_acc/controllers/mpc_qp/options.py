@@ -5,7 +5,8 @@ group               what
 =================== =========================================================
 :class:`Weights`    the cost: jerk, stage and terminal tracking, cruise, slacks
 :class:`Planning`   the arrival, the horizon grid, the leader model
-:class:`SolvePaths` which exact direct paths run before OSQP
+:class:`SolvePaths` which exact direct paths run before the last resort
+:class:`RealTime`   the step's time budget, the interior point's iteration cap
 :class:`OsqpSettings` the OSQP instances (tolerances, polishing, ADMM settings)
 =================== =========================================================
 
@@ -23,7 +24,7 @@ from typing import TypeVar
 from mpc_acc.controllers.common.prediction import ACCEL_TIME
 from mpc_acc.controllers.options import Options, option
 
-__all__ = ["MpcQpOptions", "OsqpSettings", "Planning", "SolvePaths", "Weights"]
+__all__ = ["MpcQpOptions", "OsqpSettings", "Planning", "RealTime", "SolvePaths", "Weights"]
 
 G = TypeVar("G", bound=Options)
 
@@ -91,6 +92,19 @@ class SolvePaths(Options):
 
 
 @dataclass(frozen=True)
+class RealTime(Options):
+    """The time budget of a step and the interior point's iteration cap."""
+
+    step_budget: float = option(
+        0.2, lo=0.0, hi=1.0, doc="time budget of a step as a fraction of dt: a solve that cannot finish within "
+        "it (the interior point's iteration cap is sized from its measured per-iteration cost; OSQP gets it as "
+        "its time limit) is a deadline miss and the step commands the certified fallback; 0: no budget [-]")
+    ipm_max_iter: int = option(
+        40, lo=1, doc="iteration cap of the banded interior point (solver 'ipm'); it converges in 5-12 "
+        "warm-started, 9-21 cold (measured) [-]")
+
+
+@dataclass(frozen=True)
 class OsqpSettings(Options):
     """The two OSQP instances (fast: warm steps; robust: cold starts and retries)."""
 
@@ -118,11 +132,11 @@ class OsqpSettings(Options):
 
 
 @dataclass(frozen=True)
-class MpcQpOptions(OsqpSettings, SolvePaths, Planning, Weights):
+class MpcQpOptions(OsqpSettings, RealTime, SolvePaths, Planning, Weights):
     """Every option of mpc-qp, flat.
 
-    The fields of :class:`Weights`, :class:`Planning`, :class:`SolvePaths` and
-    :class:`OsqpSettings`, in that order.
+    The fields of :class:`Weights`, :class:`Planning`, :class:`SolvePaths`,
+    :class:`RealTime` and :class:`OsqpSettings`, in that order.
     """
 
     def group(self, cls: type[G]) -> G:
@@ -143,6 +157,11 @@ class MpcQpOptions(OsqpSettings, SolvePaths, Planning, Weights):
     def solve_paths(self) -> SolvePaths:
         """The solve-path switches."""
         return self.group(SolvePaths)
+
+    @property
+    def real_time(self) -> RealTime:
+        """The time budget and the interior point's cap."""
+        return self.group(RealTime)
 
     @property
     def osqp(self) -> OsqpSettings:

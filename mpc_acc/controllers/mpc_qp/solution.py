@@ -42,6 +42,14 @@ class SolveStatus(StrEnum):
     """A qpsolvers backend found no solution."""
     UNSOLVED = "unsolved"
     """No OSQP instance ran."""
+    IPM = "solved (interior point)"
+    """The banded interior-point method converged (``solver = "ipm"``)."""
+    IPM_CAP = "interior point: iteration cap"
+    """It ran into ``ipm_max_iter`` without converging."""
+    IPM_NUMERICAL = "interior point: numerical failure"
+    """A singular Newton system or a non-finite step."""
+    DEADLINE = "deadline"
+    """No path answered within the step's time budget (``step_budget``): the controller's fallback acts."""
 
 
 class Solution(NamedTuple):

@@ -83,9 +83,9 @@ DEFAULTS = MpcQpOptions().to_dict()
 QP_ONLY = {"fast_path": 0}
 
 
-def _cfg(limits="jis-d0801", v_set=30.0, **options):
+def _cfg(limits="jis-d0801", v_set=30.0, solver="ipm", **options):
     return ControllerConfig(limits=PROFILES[limits], detection_range=250.0, horizon=50, v_set=v_set,
-                            options={"shield": False, **QP_ONLY, **options})
+                            solver=solver, options={"shield": False, **QP_ONLY, **options})
 
 
 def _qp_inputs(cfg, plan, obs):
@@ -173,7 +173,10 @@ OPTIONS = {
     "default": {},  # banded exact solve of the empty active set
     # Polished OSQP only; one refinement pass is the most accurate on these approach QPs
     # (6.6e-9 m against 7.6e-5 m with the default 3, which suits degenerate regulation QPs).
-    "osqp": {"banded": 0, "kkt_cache": 0, "fast_path": 0, "eps": 1e-9, "eps_retry": 1e-10, "polish_refine_iter": 1},
+    "osqp": {"solver": "osqp", "banded": 0, "kkt_cache": 0, "fast_path": 0, "eps": 1e-9, "eps_retry": 1e-10,
+             "polish_refine_iter": 1},
+    # The banded interior point alone (tolerance 1e-9 on the residuals).
+    "ipm": {"banded": 0, "kkt_cache": 0, "fast_path": 0},
     "uniform": {"uniform_stages": 1},
     "slope-per-stage": {"slope_speed_step": 0},
     "weights": {"w_u": 2.5, "w_gap": 0.3, "w_v": 4.0, "w_a": 0.2, "terminal_gain": 300.0},
@@ -197,9 +200,9 @@ def test_matches_mpc_qp_plan(name, opt):
     assert np.allclose(np.concatenate(([0.0], np.cumsum(plan.h))), plan.t, rtol=0, atol=1e-12)
     # ... and the QP's solution agrees. Measured: banded <= 1.4e-11 m, 1.2e-12 m/s,
     # 7e-14 m/s^2, 3.5e-14 m/s^3; polished OSQP (eps 1e-9) <= 6.6e-9 m, 5.3e-10 m/s,
-    # 8.7e-11 m/s^2, 2.9e-11 m/s^3.
-    exact = opt != "osqp"
-    assert plan.status == ("solved (banded KKT)" if exact else "solved")
+    # 8.7e-11 m/s^2, 2.9e-11 m/s^3; interior point <= 8.9e-8 m, 7.8e-9 m/s, 1.2e-9 m/s^2, 5.8e-10 m/s^3.
+    exact = opt not in ("osqp", "ipm")
+    assert plan.status == {"osqp": "solved", "ipm": "solved (interior point)"}.get(opt, "solved (banded KKT)")
     tol = (1e-9, 1e-10, 1e-11, 1e-11) if exact else (1e-6, 1e-7, 1e-8, 1e-8)
     for x, y, t in zip((gap, v, a, u), (plan.gap, plan.v, plan.a, plan.jerk), tol, strict=True):
         assert np.max(np.abs(x - y)) < t, (np.max(np.abs(x - y)), t)

@@ -136,7 +136,7 @@ def test_matrices_not_updated_in_steady_following():
     # After the arrival (grid fixed at N dt) behind a constant-speed leader neither P nor
     # A changes, so OSQP must not be asked to refactorise (each update costs ~30 us). The
     # direct paths are off: they would answer these steps without OSQP.
-    cfg = _cfg("jis-d0801", options={"banded": 0, "kkt_cache": 0})
+    cfg = _cfg("jis-d0801", solver="osqp", options={"banded": 0, "kkt_cache": 0})
     ctrl = MpcQpController(cfg)
     gap = cfg.headway(15.0, 15.0)
     obs = Observation(0.0, 15.0, 0.0, gap, 15.0, 0.0)
@@ -235,7 +235,7 @@ def test_solver_fault_gives_finite_fallback(monkeypatch, fault):
     # The exact direct paths (banded and cached KKT) would answer these steps without
     # OSQP; they are off so that the faulty OSQP is what is asked.
     direct_off = {"banded": 0, "kkt_cache": 0, "fast_path": 0}
-    ctrl = MpcQpController(_cfg("jis-d0801", options=direct_off))
+    ctrl = MpcQpController(_cfg("jis-d0801", solver="osqp", options=direct_off))
     ctrl.reset(OBS0)
     first = ctrl.step(OBS0)
     assert first.solver_ok and not first.fallback
@@ -248,7 +248,7 @@ def test_solver_fault_gives_finite_fallback(monkeypatch, fault):
     assert cmd.jerk == pytest.approx(float(np.clip(ctrl.last_plan.jerk[1], -2.5, 2.5)))
     assert ctrl.failures == 1 and ctrl.fallbacks == 1
     # Without any previous plan: the braking law, towards a_min when inside the headway.
-    fresh = MpcQpController(_cfg("jis-d0801", options=direct_off))
+    fresh = MpcQpController(_cfg("jis-d0801", solver="osqp", options=direct_off))
     monkeypatch.setattr(fresh.paths["osqp"], "run", fault)
     close = Observation(0.0, 20.0, 0.0, 10.0, 10.0, 0.0)
     fresh.reset(close)
@@ -306,7 +306,7 @@ def test_cached_kkt_matches_qp_backends():
     runs = (("parametric", {}), ("banded", {"parametric": 0}), ("kkt", {"banded": 0}),
             ("osqp", {"kkt_cache": 0, "banded": 0}))
     for name, options in runs:
-        ctrl = MpcQpController(_cfg("jis-d0801", options=options))
+        ctrl = MpcQpController(_cfg("jis-d0801", solver="osqp", options=options))
         obs = Observation(0.0, 15.0, 0.1, gap, 15.0, 0.0)
         ctrl.reset(obs)
         for i in range(6):
@@ -335,8 +335,8 @@ def test_cached_kkt_matches_qp_backends():
 def _tight_osqp(limits: str) -> MpcQpController:
     """OSQP alone (no direct path) at a tight tolerance: the reference of the direct paths."""
     # One polish refinement pass: the most accurate on approach QPs (see test_fastpath).
-    return MpcQpController(_cfg(limits, options={"banded": 0, "kkt_cache": 0, "fast_path": 0, "eps": 1e-9,
-                                                  "eps_retry": 1e-10, "polish_refine_iter": 1}))
+    return MpcQpController(_cfg(limits, solver="osqp", options={
+        "banded": 0, "kkt_cache": 0, "fast_path": 0, "eps": 1e-9, "eps_retry": 1e-10, "polish_refine_iter": 1}))
 
 
 @pytest.mark.parametrize(("limits", "obs"), [

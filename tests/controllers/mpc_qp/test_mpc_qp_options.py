@@ -21,10 +21,12 @@ OLD_KEYS = {
     "sigma", "alpha", "adaptive_rho", "adaptive_rho_interval", "check_termination", "polish_refine_iter",
     "kkt_cache", "banded", "banded_iter", "fast_path", "parametric", "regulate_inside",
 }
+# Added since: the step's time budget and the interior point's cap (issue 12).
+NEW_KEYS = {"step_budget", "ipm_max_iter"}
 BOOLS = {"polish", "uniform_stages", "adaptive_rho", "kkt_cache", "banded", "fast_path", "parametric",
          "regulate_inside"}
 INTS = {"hold_steps", "osqp_scaling", "max_iter", "adaptive_rho_interval", "check_termination",
-        "polish_refine_iter", "banded_iter"}
+        "polish_refine_iter", "banded_iter", "ipm_max_iter"}
 
 
 def _cfg(**options):
@@ -33,7 +35,7 @@ def _cfg(**options):
 
 def test_every_old_key_is_an_option_with_its_type():
     types = MpcQpOptions.field_types()
-    assert set(types) == OLD_KEYS
+    assert set(types) == OLD_KEYS | NEW_KEYS
     for name, kind in types.items():
         want = bool if name in BOOLS else int if name in INTS else float
         assert kind is want, (name, kind)

@@ -7,7 +7,8 @@ parametric          grid           steady following: a recurring banded solve, o
 closed form         bounds         an approach with no active inequality
 banded              matrices       the guessed active set of the bound rows, exactly
 cached KKT          matrices       OSQP's last active set (with soft rows), exactly
-OSQP                matrices       everything else (the last resort of the OSQP backend)
+interior point      matrices       everything else (the last resort, ``solver = "ipm"``, default)
+OSQP                matrices       everything else (the last resort, ``solver = "osqp"``)
 qpsolvers           matrices       every step, cold (any other backend)
 =================== ============== =====================================================
 
@@ -18,8 +19,9 @@ Each has ``stage``, ``hits`` and ``try_solve(step) -> Solution | None``
 from mpc_acc.controllers.mpc_qp.paths.banded import BandedPath
 from mpc_acc.controllers.mpc_qp.paths.cached_kkt import CachedKktPath
 from mpc_acc.controllers.mpc_qp.paths.closed_form import ClosedFormPath
+from mpc_acc.controllers.mpc_qp.paths.ipm import IpmPath
 from mpc_acc.controllers.mpc_qp.paths.osqp import OsqpPath
 from mpc_acc.controllers.mpc_qp.paths.parametric import ParametricPath
 from mpc_acc.controllers.mpc_qp.paths.qpsolvers import QpSolversPath
 
-__all__ = ["BandedPath", "CachedKktPath", "ClosedFormPath", "OsqpPath", "ParametricPath", "QpSolversPath"]
+__all__ = ["BandedPath", "CachedKktPath", "ClosedFormPath", "IpmPath", "OsqpPath", "ParametricPath", "QpSolversPath"]

@@ -102,6 +102,7 @@ class OsqpPath:
             self._A_set.append(step.A_key)
             self._P_set.append(P.data.copy())
             self.inf = float(solver.constant("OSQP_INFTY"))
+            self._time_limit_status = int(solver.constant("OSQP_TIME_LIMIT_REACHED"))
         self.matrix_updates = 0
         self.hits = 0
 
@@ -133,10 +134,18 @@ class OsqpPath:
         inf = self.inf
         lb = np.maximum(step.lbd, -inf)
         ub = np.minimum(step.ubd, inf)
+        deadline = step.deadline
         for which in order:
             t1 = time.perf_counter()
             solver = self.instances[which]
             core = solver._solver
+            if deadline != math.inf:
+                # The step's budget: what is left of it is OSQP's time limit (0 means none to OSQP).
+                left = deadline - t1
+                if left <= 0.0:
+                    status = SolveStatus.DEADLINE
+                    break
+                solver.update_settings(time_limit=left)
             core.update_data_vec(q=None, l=lb, u=ub)
             # Matrix values only when they changed: every update re-scales and refactorises
             # the KKT system. After an arrival (grid fixed) with a constant-speed leader
@@ -171,6 +180,9 @@ class OsqpPath:
             elapsed += time.perf_counter() - t1
             # 1 = solved; 2 = solved inaccurate (max_iter hit but residuals acceptable).
             ok = sv in (1, 2) and math.isfinite(float(xs.sum()))  # NaN/inf propagate to the sum
+            if sv == self._time_limit_status:
+                status = SolveStatus.DEADLINE
+                break
             if ok:
                 x = xs
                 stable = mem.stable

@@ -73,7 +73,8 @@ class ParametricPath:
         # Preconditions: the bounds the other paths would write are the ones already there,
         # and the prediction is linear in the data.
         if not (step.leader and not step.fast_ok and step.vq == step.vq and step.bounds_key == (True, step.v_set)
-                and step.acc_plain and self._a_min <= step.a0 <= self._a_max):
+                and step.acc_plain and step.v_plain and self._a_min <= step.a0 <= self._a_max
+                and step.speed_floor() is None):
             return None
         v_l = max(step.v_l, 0.0)
         reg = parametric.regime(v_l, step.a_l, step.t_end, self._t_accel)

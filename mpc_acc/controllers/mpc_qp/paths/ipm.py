@@ -1,0 +1,97 @@
+"""The interior-point path: the chain's last resort with ``solver = "ipm"`` (the default).
+
+The banded interior-point method (:mod:`~mpc_acc.controllers.mpc_qp.ipm`),
+warm-started from the last solution advanced by one stage, with an iteration
+cap sized from its measured per-iteration cost and the step's deadline: a step
+ends in time by construction, and one that could not is reported as a deadline
+miss (the controller then commands its certified fallback).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from typing import ClassVar
+
+from mpc_acc.controllers.mpc_qp.data import StepData
+from mpc_acc.controllers.mpc_qp.ipm import BandedIpm
+from mpc_acc.controllers.mpc_qp.solution import Solution, SolveStatus, Stage
+from mpc_acc.controllers.mpc_qp.warm import SolutionMemory
+
+__all__ = ["IpmPath"]
+
+_STATUS = {"iteration cap": SolveStatus.IPM_CAP, "numerical": SolveStatus.IPM_NUMERICAL,
+           "deadline": SolveStatus.DEADLINE}
+
+
+class IpmPath:
+    """Warm-started banded interior point with a per-step iteration cap.
+
+    Parameters
+    ----------
+    step : StepData
+        The controller's per-step QP.
+    memory : SolutionMemory
+        The last solution (the warm start; this path records its answers there).
+    max_iter : int
+        Iteration cap of a solve (``ipm_max_iter``).
+    calibration : StepData or None
+        A QP of the same layout to measure the per-iteration cost on (built by the
+        controller from a typical observation); None: no measurement, the cap is
+        ``max_iter`` alone and only the clock bounds a solve.
+
+    Attributes
+    ----------
+    ipm : BandedIpm
+        The method (its ``iter_cost_s`` is the measured cost of one iteration).
+    hits : int
+        Steps answered.
+    iterations : int
+        Iterations over all solves.
+    """
+
+    stage: ClassVar[Stage] = Stage.MATRICES
+    status: ClassVar[SolveStatus] = SolveStatus.IPM
+
+    def __init__(self, step: StepData, memory: SolutionMemory, max_iter: int,
+                 calibration: StepData | None = None) -> None:
+        self._memory = memory
+        self._max_iter = max_iter
+        self.ipm = BandedIpm(step.layout)
+        if calibration is not None:
+            c = calibration
+            self.ipm.calibrate(c.Px, c.Ax, c.q, c.lbd, c.ubd)
+        self.hits = 0
+        self.iterations = 0
+
+    def cap(self, deadline: float) -> int:
+        """Iterations that fit before ``deadline`` at the measured cost (at most ``max_iter``)."""
+        cost = self.ipm.iter_cost_s
+        if not cost or deadline == math.inf:
+            return self._max_iter
+        return max(0, min(self._max_iter, int((deadline - time.perf_counter()) / cost)))
+
+    def try_solve(self, step: StepData) -> Solution:
+        """The interior point's answer (solved, or not: this path is the last)."""
+        t0 = time.perf_counter()
+        mem = self._memory
+        # Warm only from the last step's solution (advanced by one stage): an older one starts
+        # the method farther off than its cold start (measured: 15 iterations against 12).
+        fresh = mem.primal is not None and abs(step.t0 - mem.t0 - step.dt) < 1e-6 * step.dt
+        warm = mem.warm_start(step) if fresh else None
+        deadline = step.deadline
+        cap = self.cap(deadline)
+        if cap == 0:
+            return Solution(SolveStatus.DEADLINE, False, None, None, None, 0, time.perf_counter() - t0)
+        r = self.ipm.solve(step.Px, step.Ax, step.q, step.lbd, step.ubd, warm, max_iter=cap, deadline=deadline)
+        self.iterations += r.iterations
+        if not r.converged:
+            status = SolveStatus.DEADLINE if (r.reason == "iteration cap" and cap < self._max_iter) else \
+                _STATUS.get(r.reason, SolveStatus.IPM_NUMERICAL)
+            return Solution(status, False, None, None, None, r.iterations, time.perf_counter() - t0)
+        self.hits += 1
+        z = r.x + step.z_ref
+        mem.record(z, r.y, step.t0, step.uniform)
+        mem.active = None  # the banded paths read the next guess off this dual
+        mem.stable = (step.T_h, step.Px)
+        return Solution(SolveStatus.IPM, True, z, None, None, r.iterations, time.perf_counter() - t0)
