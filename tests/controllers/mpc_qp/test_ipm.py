@@ -1,0 +1,196 @@
+"""The banded interior point (controllers/mpc_qp/ipm.py) against independent solvers of the same QP.
+
+Oracles: clarabel (an interior point of its own, through qpsolvers, tight
+tolerances), OSQP (polished, tight), and a dense KKT solve of the active set that
+clarabel's solution shows (np.linalg.solve on the full system: the exact optimum).
+The QPs are mpc-qp's own at observations where different constraints bind: none,
+the jerk and acceleration limits, the time gap (soft rows), the set speed, a
+current acceleration outside the limits, braking near a stop (relaxed speed rows).
+"""
+
+from __future__ import annotations
+
+import math
+import warnings
+
+import numpy as np
+import pytest
+import scipy.sparse as sp
+
+from mpc_acc.controllers import ControllerConfig, Observation
+from mpc_acc.controllers.mpc_qp import MpcQpController
+from mpc_acc.controllers.mpc_qp.ipm import BandedIpm
+from mpc_acc.limits import PROFILES
+
+IPM_ONLY = {"banded": 0, "fast_path": 0, "parametric": 0, "kkt_cache": 0, "step_budget": 0.0}
+
+OBSERVATIONS = {
+    "steady": Observation(0.0, 20.0, 0.0, 26.0, 20.0, 0.0),
+    "closing": Observation(0.0, 25.0, 0.0, 60.0, 15.0, 0.0),
+    "braking_leader": Observation(0.0, 20.0, 0.0, 14.0, 18.0, -3.0),
+    "outside_envelope": Observation(0.0, 22.0, -2.0, 15.0, 20.0, -6.0),
+    "accel_below_limit": Observation(0.0, 15.0, -4.0, 30.0, 15.0, 0.0),
+    "near_stop": Observation(0.0, 1.0, -2.5, 8.0, 0.0, 0.0),
+    "over_set_speed": Observation(0.0, 33.0, 0.0, math.inf, math.nan, math.nan),
+}
+
+
+def _cfg(N=50, **options):
+    return ControllerConfig(limits=PROFILES["jis-d0801"], detection_range=250.0, horizon=N, v_set=30.0,
+                            solver="ipm", options={"shield": False, **IPM_ONLY, **options})
+
+
+def _qp(name, N=50):
+    """mpc-qp's QP at an observation (deviation coordinates) and the controller's own plan."""
+    ctrl = MpcQpController(_cfg(N))
+    obs = OBSERVATIONS[name]
+    plan = ctrl.plan(obs, t_rem=0.0)
+    return ctrl, ctrl.data, plan
+
+
+def _dense(step):
+    P = step.P.toarray()
+    A = step.A.toarray()
+    return P, A, step.q.copy(), step.lbd.copy(), step.ubd.copy()
+
+
+def _clarabel(P, A, q, lb, ub):
+    import qpsolvers
+
+    eq = lb == ub
+    fin_u, fin_l = (ub < 1e20) & ~eq, (lb > -1e20) & ~eq
+    G = np.vstack([A[fin_u], -A[fin_l]])
+    h = np.concatenate([ub[fin_u], -lb[fin_l]])
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        return qpsolvers.solve_qp(sp.csc_matrix(P), q, sp.csc_matrix(G), h, sp.csc_matrix(A[eq]), lb[eq],
+                                  solver="clarabel", tol_gap_abs=1e-12, tol_gap_rel=1e-12, tol_feas=1e-12,
+                                  max_iter=500)
+
+
+def _osqp(P, A, q, lb, ub):
+    import osqp
+
+    s = osqp.OSQP()
+    s.setup(sp.csc_matrix(np.triu(P)), q, sp.csc_matrix(A), np.maximum(lb, -1e30), np.minimum(ub, 1e30),
+            eps_abs=1e-10, eps_rel=1e-10, max_iter=200000, polishing=True, verbose=False)
+    r = s.solve()
+    assert r.info.status_val in (1, 2)
+    return np.asarray(r.x)
+
+
+def _active_set_kkt(P, A, q, lb, ub, x_ref, tol=1e-7):
+    """The exact optimum for the rows active at ``x_ref``: the dense KKT of those rows as equalities."""
+    Ax = A @ x_ref
+    act = (np.abs(Ax - lb) <= tol) | (np.abs(Ax - ub) <= tol)
+    rhs_b = np.where(np.abs(Ax - lb) <= tol, lb, ub)[act]
+    Aa = A[act]
+    n, k = P.shape[0], Aa.shape[0]
+    K = np.block([[P, Aa.T], [Aa, np.zeros((k, k))]])
+    sol = np.linalg.lstsq(K, np.concatenate([-q, rhs_b]), rcond=None)[0]
+    return sol[:n]
+
+
+def _kkt_residual(P, A, q, lb, ub, x, y):
+    """Stationarity, feasibility and complementarity (with the multipliers' signs) of (x, y)."""
+    Ax = A @ x
+    stat = np.abs(P @ x + q + A.T @ y).max()
+    feas = max(float((lb - Ax).max()), float((Ax - ub).max()), 0.0)
+    # y < 0 only at a lower bound, y > 0 only at an upper one.
+    lo_gap = np.where(y < 0, np.abs(y) * np.abs(Ax - lb), 0.0)
+    up_gap = np.where(y > 0, y * np.abs(ub - Ax), 0.0)
+    fin = np.isfinite(lo_gap) & np.isfinite(up_gap)
+    return stat, feas, float(max(lo_gap[fin].max(), up_gap[fin].max()))
+
+
+STATE_JERK = slice(0, 4 * 50 + 3)  # gap, v, a of every stage end and the jerks (not the slacks)
+
+
+@pytest.mark.parametrize("name", sorted(OBSERVATIONS))
+def test_same_qp_optimum_as_clarabel_osqp_and_dense_kkt(name):
+    ctrl, step, plan = _qp(name)
+    assert plan.ok and plan.status == "solved (interior point)"
+    P, A, q, lb, ub = _dense(step)
+    ipm = BandedIpm(ctrl.layout)
+    r = ipm.solve(step.Px, step.Ax, q, lb, ub)
+    assert r.converged and r.reason == "converged"
+    x = r.x
+    # The controller's plan is that solution (absolute coordinates).
+    nx = 3 * 51
+    np.testing.assert_allclose(plan.jerk, (x + step.z_ref)[nx:nx + 50], rtol=0, atol=1e-12)
+    # KKT conditions checked on the dense system, independently of the banded one.
+    stat, feas, comp = _kkt_residual(P, A, q, lb, ub, x, r.y)
+    assert stat < 1e-7 and feas < 1e-8 and comp < 1e-8, (stat, feas, comp)
+    xc = _clarabel(P, A, q, lb, ub)
+    assert xc is not None
+    assert np.abs(x - xc)[STATE_JERK].max() < 1e-6
+    xo = _osqp(P, A, q, lb, ub)
+    assert np.abs(x - xo)[STATE_JERK].max() < 1e-6
+    xk = _active_set_kkt(P, A, q, lb, ub, xc)
+    assert np.abs(x - xk)[STATE_JERK].max() < 1e-6
+
+
+def test_binding_constraints_are_exercised():
+    # The cases above are not all unconstrained: the soft time-gap rows, the jerk bounds and
+    # the relaxed speed rows bind somewhere (else the test above would prove little).
+    seen = set()
+    for name in OBSERVATIONS:
+        ctrl, step, _ = _qp(name)
+        r = BandedIpm(ctrl.layout).solve(step.Px, step.Ax, step.q, step.lbd, step.ubd)
+        L = ctrl.layout
+        for block in ("jerk", "accel", "v_min", "time_gap", "v_set"):
+            if np.abs(r.y[L.rows(block)]).max() > 1e-6:
+                seen.add(block)
+        if not step.v_plain:
+            seen.add("speed_floor")
+    assert {"jerk", "time_gap", "v_set", "speed_floor"} <= seen, seen
+
+
+@pytest.mark.parametrize("name", ["braking_leader", "outside_envelope", "closing"])
+def test_warm_start_reaches_the_same_optimum(name):
+    ctrl, step, _ = _qp(name)
+    ipm = BandedIpm(ctrl.layout)
+    args = (step.Px, step.Ax, step.q, step.lbd, step.ubd)
+    cold = ipm.solve(*args)
+    # From a perturbed copy of the optimum (what the last step's solution, shifted, gives).
+    rng = np.random.default_rng(3)
+    warm = ipm.solve(*args, warm=(cold.x + 0.05 * rng.standard_normal(cold.x.size), cold.y))
+    assert warm.converged
+    assert np.abs(warm.x - cold.x)[STATE_JERK].max() < 1e-6
+
+
+def test_iteration_cap_and_deadline_stop_the_method():
+    ctrl, step, _ = _qp("braking_leader")
+    ipm = BandedIpm(ctrl.layout)
+    args = (step.Px, step.Ax, step.q, step.lbd, step.ubd)
+    r = ipm.solve(*args, max_iter=2)
+    assert not r.converged and r.reason == "iteration cap" and r.iterations == 2
+    assert np.isfinite(r.x).all()
+    # With a measured iteration cost, no iteration starts that would end past the deadline.
+    assert ipm.calibrate(*args) > 0.0
+    import time
+
+    r = ipm.solve(*args, deadline=time.perf_counter() + 0.5 * ipm.iter_cost_s)
+    assert r.reason == "deadline" and r.iterations == 0
+
+
+@pytest.mark.parametrize("v0", [0.3, 1.0, 2.0, 4.0])
+@pytest.mark.parametrize("a0", [-0.5, -1.5, -2.5, -4.0])
+def test_speed_rows_relaxed_exactly_when_v_nonnegative_is_infeasible(v0, a0):
+    # The plain QP (v_k >= 0) is infeasible exactly when the relaxation is applied; relaxed,
+    # the QP has a solution (the one the IPM finds).
+    ctrl = MpcQpController(_cfg())
+    obs = Observation(0.0, v0, a0, 10.0, 0.0, 0.0)
+    plan = ctrl.plan(obs, t_rem=0.0)
+    step = ctrl.data
+    P, A, q, lb, ub = _dense(step)
+    L = ctrl.layout
+    rows = L.rows("v_min")
+    plain_lb = lb.copy()
+    plain_lb[rows] = (0.0 - A[rows] @ step.z_ref)
+    feasible_plain = _clarabel(P, A, q, plain_lb, ub) is not None
+    assert feasible_plain == step.v_plain, (v0, a0)
+    assert plan.ok
+    # Continuous-time check of the bound: v0 - a0^2 / (2 jerk limit) < 0 is necessary.
+    if not step.v_plain:
+        assert v0 - a0 * a0 / (2 * 2.5) < 0.0
