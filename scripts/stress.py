@@ -20,8 +20,8 @@ from mpc_acc.cli import main as cli_main
 from mpc_acc.tools.fuzz import fuzz
 from mpc_acc.tools.stress import stress
 
-COLS = ("cases", "collisions", "limit_violations", "emergencies", "failures", "fallbacks", "nan", "crashes",
-        "slow_recovery", "seconds")
+COLS = ("cases", "collisions", "limit_violations", "emergencies", "failures", "fallbacks", "deadline_misses",
+        "nan", "crashes", "slow_recovery", "max_step_s", "seconds")
 
 
 def main() -> int:

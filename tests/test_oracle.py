@@ -63,6 +63,7 @@ QP_PATHS = {
     "closed form": ({}, "solved (closed form)"),
     "banded KKT": ({"fast_path": False}, "solved (banded KKT)"),
     "OSQP": ({"fast_path": False, "banded": False}, "solved"),
+    "interior point": ({"fast_path": False, "banded": False, "solver": "ipm"}, "solved (interior point)"),
     "clarabel": ({"fast_path": False, "banded": False, "solver": "clarabel"}, None),
 }
 

@@ -74,6 +74,8 @@ def check_run(res: SimResult, ctrl: Controller | None = None) -> dict[str, Any]:
         "emergencies": int(res.solver.get("emergencies", 0)),
         "failures": int(res.solver.get("failures", 0)),
         "fallbacks": int(res.solver.get("fallbacks", 0)),
+        "deadline_misses": int(res.solver.get("deadline_misses", 0)),
+        "max_step_s": float(res.solver.get("max_step_s", 0.0)),
         "nan": nan,
         "slow_recovery": int(m.get("longest_time_gap_deficit_s", 0.0) > RECOVERY_BOUND_S),
     }
@@ -87,6 +89,9 @@ class _Tally:
     emergencies: int = 0
     failures: int = 0
     fallbacks: int = 0
+    deadline_misses: int = 0
+    max_step_s: float = 0.0
+    """The longest controller step over every case (the others are sums)."""
     nan: int = 0
     slow_recovery: int = 0
     crashes: int = 0
@@ -95,7 +100,10 @@ class _Tally:
     def add(self, d: dict[str, Any]) -> None:
         self.cases += 1
         for k, v in d.items():
-            setattr(self, k, getattr(self, k) + v)
+            if k == "max_step_s":
+                self.max_step_s = max(self.max_step_s, v)
+            else:
+                setattr(self, k, getattr(self, k) + v)
 
 
 _BUILT: dict[tuple[str, str], Controller] = {}

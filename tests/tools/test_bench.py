@@ -56,7 +56,7 @@ def test_short_bench_writes_its_outputs(tmp_path):
     assert all(p.stat().st_size > 0 for p in paths.values())
     data = json.loads(paths["json"].read_text())
     labels = {r["controller"] for r in data["closed_loop"]}
-    assert {"minjerk", "mpc-qp osqp", "mpc-nlp", "do-mpc", "do-mpc (exact S)"} <= labels
+    assert {"minjerk", "mpc-qp ipm", "mpc-qp osqp", "mpc-nlp", "do-mpc", "do-mpc (exact S)"} <= labels
     assert all(r["N"] == 10 and r["samples"] > 0 for r in data["closed_loop"])
     assert data["mismatches"] == []
     checked = [r for r in data["closed_loop"] if r.get("reference")]
@@ -198,7 +198,7 @@ def test_solve_path_names_are_the_status_enum():
     from mpc_acc.tools.bench.paths import PATHS
 
     S = SolveStatus
-    assert PATHS == (S.CLOSED_FORM, S.PARAMETRIC, S.BANDED, S.CACHED_KKT, S.OSQP)
+    assert PATHS == (S.CLOSED_FORM, S.PARAMETRIC, S.BANDED, S.CACHED_KKT, S.IPM, S.OSQP)
 
 
 def test_step_time_stats_counts_exactly_the_steps_over_the_budget():

@@ -317,7 +317,7 @@ class BandedIpm:
 
     def solve(self, Px: FloatArray, Ax: FloatArray, q: FloatArray, lb: FloatArray, ub: FloatArray,
               warm: tuple[FloatArray, FloatArray] | None = None, max_iter: int = 50,
-              deadline: float = math.inf) -> IpmResult:
+              deadline: float = math.inf, trace: list[float] | None = None) -> IpmResult:
         """Solve ``min 1/2 x'Px + q'x, lb <= A x <= ub`` on the layout's structure.
 
         Parameters
@@ -338,6 +338,8 @@ class BandedIpm:
         deadline : float
             A ``time.perf_counter()`` value: no iteration starts that would end after it
             at the measured cost :attr:`iter_cost_s`.
+        trace : list, optional
+            If given, the mean complementarity of every iterate is appended to it.
 
         Returns
         -------
@@ -401,6 +403,8 @@ class BandedIpm:
         exact = False  # whether the residuals are recomputed every iteration
         while True:
             mu = float(t @ z) / ns if ns else 0.0
+            if trace is not None:
+                trace.append(mu)
             if mu <= EPS_MU or exact:
                 # The residuals below are updated by (1 - step) each iteration, which is exact
                 # up to the rounding of the linear solves: recompute them before stopping.
@@ -467,13 +471,15 @@ class BandedIpm:
         return IpmResult(x, w, it, ok, reason if ok or reason != "converged" else "numerical", res)
 
     def calibrate(self, Px: FloatArray, Ax: FloatArray, q: FloatArray, lb: FloatArray, ub: FloatArray,
-                  repeats: int = 5, margin: float = 2.0) -> float:
+                  repeats: int = 7, margin: float = 2.0) -> float:
         """Measure the cost of one iteration on a QP of this layout and keep it (:attr:`iter_cost_s`).
 
         One solve first builds the caches of this pattern of bounds (not timed); then
-        ``repeats`` cold solves are timed and ``margin`` times the median
-        per-iteration time is kept (the median: one preempted solve must not shrink
-        every later cap); returns it [s].
+        ``repeats`` cold solves are timed, and ``margin`` times the least per-iteration
+        time is kept: the work of an iteration is fixed, so the least time is its cost
+        on this machine and the rest is other load (a busy machine at construction must
+        not shrink every later cap). The clock check before each iteration holds the
+        deadline whatever the load later. Returns the cost [s].
         """
         self.iter_cost_s = 0.0
         self.solve(Px, Ax, q, lb, ub, max_iter=50)
@@ -482,7 +488,7 @@ class BandedIpm:
             t0 = time.perf_counter()
             r = self.solve(Px, Ax, q, lb, ub, max_iter=50)
             per.append((time.perf_counter() - t0) / max(1, r.iterations))
-        self.iter_cost_s = margin * float(np.median(per))
+        self.iter_cost_s = margin * min(per)
         return self.iter_cost_s
 
 

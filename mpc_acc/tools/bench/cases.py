@@ -152,6 +152,7 @@ def controller_specs() -> list[ControllerSpec]:
 
     specs = [
         ControllerSpec("minjerk", mk("minjerk", "none")),
+        ControllerSpec("mpc-qp ipm", mk("mpc-qp", "ipm", t_arrival_max=0.0), DOMPC),
         ControllerSpec("mpc-qp osqp", mk("mpc-qp", "osqp", t_arrival_max=0.0), DOMPC),
     ]
     for s in sorted(qpsolvers.available_solvers):

@@ -52,12 +52,13 @@ def _tail_cell(r: Row) -> str:
 def _tails_table(tails: list[Row]) -> list[str]:
     lines = ["### Step-time tails of mpc-qp (defaults, shield on, whole runs, no warm-up dropped)", "",
              "| run | N | dt [s] | steps | median [ms] | p95 [ms] | p99 [ms] | p99.9 [ms] | max [ms] "
-             "| budget [ms] | over budget |",
-             "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|"]
+             "| budget [ms] | over budget | deadline misses |",
+             "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|"]
     for r in tails:
         lines.append(f"| {r['scenario']} | {r['N']} | {r['dt']:g} | {r['samples']} | {_ms(r['median_s'])} | "
                      f"{_ms(r['p95_s'])} | {_ms(r['p99_s'])} | {_ms(r['p999_s'])} | {_ms(r['max_s'])} | "
-                     f"{_ms(r['budget_s'])} | {r['over_budget_steps']} ({_share(r)}) |")
+                     f"{_ms(r['budget_s'])} | {r['over_budget_steps']} ({_share(r)}) | "
+                     f"{r.get('deadline_misses', 0)} |")
     lines.append("")
     return lines
 
@@ -99,9 +100,9 @@ def _reference_table(rows: list[Row]) -> list[str]:
 
 def _paths_table(paths: list[Row]) -> list[str]:
     lines = ["### mpc-qp solve paths on the shipped scenarios (defaults, shield on)", "",
-             "| scenario | steps | closed form | parametric KKT | banded KKT | cached KKT | OSQP | other "
-             "| median step [ms] |",
-             "|---|---:|---:|---:|---:|---:|---:|---:|---:|"]
+             "| scenario | steps | closed form | parametric KKT | banded KKT | cached KKT | interior point | OSQP "
+             "| other | median step [ms] |",
+             "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|"]
     for r in paths:
         counts: dict[str, int] = dict(r["counts"])
         by_path = [counts.pop(k, 0) for k in PATHS]

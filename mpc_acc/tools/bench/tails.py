@@ -98,7 +98,8 @@ def tail_runs(labels: tuple[str, ...] | None = None) -> list[dict[str, Any]]:
         Per case: ``scenario`` (the label), ``N``, ``dt`` [s], the
         :func:`~mpc_acc.tools.bench.timing.step_time_stats` of all its steps
         (no warm-up dropped: the first steps count on a car too) against the
-        default budget, ``collision``, ``min_gap`` [m] and ``statuses``.
+        default budget, ``collision``, ``min_gap`` [m], ``deadline_misses`` (steps whose
+        solve did not end within the controller's budget) and ``statuses``.
     """
     from mpc_acc.closedloop.metrics import STEP_BUDGET_FRACTION
     from mpc_acc.closedloop.simulation import simulate
@@ -112,5 +113,6 @@ def tail_runs(labels: tuple[str, ...] | None = None) -> list[dict[str, Any]]:
         out.append({"scenario": label, "N": sc.config.horizon, "dt": sc.dt,
                     **step_time_stats(res.step_time.tolist(), STEP_BUDGET_FRACTION * sc.dt),
                     "collision": bool(res.collision), "min_gap": res.metrics["min_gap"],
+                    "deadline_misses": int(res.solver.get("deadline_misses", 0)),
                     "statuses": res.solver["statuses"]})
     return out

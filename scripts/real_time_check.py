@@ -1,0 +1,101 @@
+"""The real-time runs of issue 12 in one or two source trees: step-time tails and closed-loop metrics.
+
+    python scripts/real_time_check.py [--a OLD_TREE] [--b NEW_TREE] [--repeats 3] [--json OUT]
+
+Runs shielded mpc-qp (the defaults, N = 50) on every shipped closed-loop scenario,
+on us06 and wltc_3b at ``simulation.dt = 0.05`` and on leader_brake with
+``leader.decel`` 4, 5, 8 and 10. Each run is a fresh process per tree; with two
+trees the runs alternate A and B so that the machine's drift hits both alike.
+Prints per run and tree the median (over repeats) of the run's median step, the
+worst p99 and max over the repeats, the steps over the budget (20 % of dt), the
+deadline misses, and the closed-loop metrics (min gap, rms jerk, limit
+violations, collisions) with their A/B differences.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import subprocess
+import sys
+
+import numpy as np
+
+CHILD = r"""
+import json, sys
+import numpy as np
+from mpc_acc import load_scenario, simulate
+from mpc_acc.catalog import shipped_path
+name, extra = sys.argv[1], sys.argv[2:]
+res = simulate(load_scenario(shipped_path(name), ["controller.horizon=50", *extra]), "mpc-qp")
+st = np.asarray(res.step_time)
+s, m = res.solver, res.metrics
+lv = m["limit_violations"]
+print(json.dumps({
+    "median": float(np.median(st)), "p99": float(np.percentile(st, 99)), "max": float(st.max()),
+    "over_budget": int(s.get("over_budget_steps", 0)), "deadline_misses": int(s.get("deadline_misses", 0)),
+    "fallbacks": int(s["fallbacks"]), "steps": int(st.size), "statuses": s.get("statuses", {}),
+    "min_gap": float(m["min_gap"]), "rms_jerk": float(m["rms_jerk"]), "collisions": int(m["collisions"]),
+    "violations": int(lv["commanded_accel"] + lv["commanded_jerk"] + lv["speed_negative"]),
+}))
+"""
+
+SHIPPED = ("closed_loop_approach", "leader_brake", "stop_and_go", "sine_leader", "cut_in", "udds", "us06",
+           "real_trip")
+RUNS: tuple[tuple[str, str, tuple[str, ...]], ...] = (
+    *((s, s, ()) for s in SHIPPED),
+    ("us06 dt0.05", "us06", ("simulation.dt=0.05",)),
+    ("wltc_3b dt0.05", "us06", ("leader.trace=wltc_3b", "simulation.dt=0.05")),
+    *((f"leader_brake decel{d}", "leader_brake", (f"leader.decel={d}",)) for d in (4, 5, 8, 10)),
+)
+
+
+def _run(tree: str, scenario: str, extra: tuple[str, ...]) -> dict[str, object]:
+    env = {**os.environ, "PYTHONPATH": os.path.abspath(tree), "MPLBACKEND": "Agg"}
+    out = subprocess.run([sys.executable, "-c", CHILD, scenario, *extra], env=env, capture_output=True, text=True,
+                         check=True, cwd=os.path.abspath(tree))
+    return dict(json.loads(out.stdout.strip().splitlines()[-1]))
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--a", default=None, help="the baseline tree (a checkout's root); none: only --b")
+    ap.add_argument("--b", default=".", help="the tree to measure (default: this one)")
+    ap.add_argument("--repeats", type=int, default=3)
+    ap.add_argument("--only", default="", help="comma-separated run labels (default: all)")
+    ap.add_argument("--json", default=None, help="write every number here")
+    args = ap.parse_args()
+    trees = {"B": args.b} if args.a is None else {"A": args.a, "B": args.b}
+    only = set(filter(None, args.only.split(",")))
+    runs = [r for r in RUNS if not only or r[0] in only]
+    got: dict[str, dict[str, list[dict[str, object]]]] = {label: {t: [] for t in trees} for label, _, _ in runs}
+    for _ in range(args.repeats):
+        for label, scn, extra in runs:
+            for t, tree in trees.items():
+                got[label][t].append(_run(tree, scn, extra))
+    print(f"{'run':24s} tree {'median us':>9s} {'p99 us':>8s} {'max us':>8s} {'>budget':>7s} {'deadl.':>6s} "
+          f"{'min_gap':>9s} {'rms_jerk':>9s} {'viol':>4s} {'coll':>4s}")
+    for label, _, _ in runs:
+        for t in trees:
+            rs = got[label][t]
+            med = float(np.median([float(r["median"]) for r in rs])) * 1e6  # type: ignore[arg-type]
+            p99 = max(float(r["p99"]) for r in rs) * 1e6  # type: ignore[arg-type]
+            mx = max(float(r["max"]) for r in rs) * 1e6  # type: ignore[arg-type]
+            r0 = rs[0]
+            print(f"{label:24s} {t:4s} {med:9.1f} {p99:8.0f} {mx:8.0f} {max(int(r['over_budget']) for r in rs):7d} "  # type: ignore[call-overload]
+                  f"{max(int(r['deadline_misses']) for r in rs):6d} {float(r0['min_gap']):9.4f} "  # type: ignore[call-overload]
+                  f"{float(r0['rms_jerk']):9.4f} {r0['violations']!s:>4s} {r0['collisions']!s:>4s}")  # type: ignore[arg-type]
+        if len(trees) == 2:
+            a, b = got[label]["A"][0], got[label]["B"][0]
+            d = {k: abs(float(b[k]) - float(a[k])) for k in ("min_gap", "rms_jerk")}  # type: ignore[arg-type]
+            print(f"{'':24s} |B-A| min_gap {d['min_gap']:.2e} rms_jerk {d['rms_jerk']:.2e} "
+                  f"violations {a['violations']}->{b['violations']} collisions {a['collisions']}->{b['collisions']}")
+    if args.json:
+        with open(args.json, "w") as f:
+            json.dump(got, f, indent=1)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
