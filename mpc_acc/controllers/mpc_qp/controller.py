@@ -1,4 +1,4 @@
-r"""Minimum-jerk MPC as a sparse QP (OSQP direct, or any qpsolvers backend).
+r"""Minimum-jerk MPC as a sparse QP (a banded interior point or OSQP after exact direct paths; any qpsolvers backend).
 
 Every control step the controller replans the follower's motion over a
 time-scaled horizon and commands the first planned jerk.
@@ -41,7 +41,9 @@ there, with one slope for the horizon from the leader speed rounded to
 
 Constraints: ``a_min <= a_k <= a_max`` (relaxed to what the jerk limit can reach
 when the current acceleration is already outside), ``|u_k| <= jerk_limit(v)`` at
-the largest planned speed of the stage, ``v_k >= 0`` (hard); ``gap_k - (time_gap
+the largest planned speed of the stage, ``v_k >= 0`` (hard; relaxed to the
+fastest speed the jerk limit can reach when that is negative, braking hard near
+a stop, where the QP would otherwise have no solution); ``gap_k - (time_gap
 + time_gap_margin) v_k >= -s_k`` and ``v_k <= v_set + sigma_k`` (soft, linear +
 quadratic penalties).
 
@@ -59,6 +61,12 @@ Missing leader
     accelerating (set speed capped at the speed when the leader was lost)
     (:mod:`~mpc_acc.controllers.common.memory`).
 
+Time budget
+    ``step_budget`` (a fraction of ``dt``): the interior point's iteration cap is
+    sized from its measured per-iteration cost and what is left of the budget, and
+    OSQP gets the rest as its time limit. A solve that cannot finish in time is a
+    deadline miss (:attr:`MpcQpController.deadline_misses`) and the step falls back.
+
 Fallback
     When the solver fails, raises or returns non-finite values the command
     comes from the previous plan shifted by the elapsed time (if it is less
@@ -70,9 +78,11 @@ Solve order
     Every answer is the QP's optimum, whichever path gives it
     (:mod:`~mpc_acc.controllers.mpc_qp.paths`, :mod:`~mpc_acc.controllers.mpc_qp.chain`):
     the parametric form of a recurring banded solve, the closed form of the
-    approach, the banded exact solve of the guessed active set, the cached
-    general KKT factorisation, else OSQP (polished; re-solved tighter when
-    polishing fails). The first four are exact to rounding and accept a candidate
+    approach, the banded exact solve of the guessed active set, (the cached
+    general KKT factorisation, off by default,) else the last resort: the banded
+    interior point (``solver = "ipm"``, the default; tolerance 1e-9) or OSQP
+    (``solver = "osqp"``; polished, re-solved tighter when polishing fails). The
+    direct paths are exact to rounding and accept a candidate
     only when it satisfies the QP's optimality conditions
     (:mod:`~mpc_acc.controllers.mpc_qp.certificate`). The status of each plan
     says which path answered (:class:`~mpc_acc.controllers.mpc_qp.solution.SolveStatus`).
@@ -169,7 +179,8 @@ class MpcQpController(Controller):
     Parameters
     ----------
     config : ControllerConfig
-        ``config.solver`` is ``"osqp"`` (OSQP used directly, set up once) or a
+        ``config.solver`` is ``"ipm"`` (the banded interior point, the default),
+        ``"osqp"`` (OSQP used directly, set up once) or a
         :data:`qpsolvers.available_solvers` name (``"clarabel"``, ``"daqp"``,
         ``"proxqp"``, ...); ``"osqp-qpsolvers"`` is OSQP through qpsolvers.
         ``config.options``: :class:`~mpc_acc.controllers.mpc_qp.options.MpcQpOptions`.
@@ -185,6 +196,8 @@ class MpcQpController(Controller):
         The validated options.
     failures : int
         Steps on which the solver failed (status, exception, non-finite).
+    deadline_misses : int
+        Steps whose solve could not end within the time budget (``step_budget``).
     fallbacks : int
         Steps whose command came from a fallback.
     paths : dict of str to SolvePath
