@@ -33,6 +33,7 @@ from __future__ import annotations
 
 import math
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -47,11 +48,13 @@ try:  # scipy's compiled kernel, without scipy.sparse's ~5 us of dispatch per pr
 except ImportError:  # pragma: no cover - a scipy without the private module
     _csr_matvec = None
 
-__all__ = ["EPS_MU", "EPS_RES", "BandedIpm", "IpmResult"]
+__all__ = ["EPS_MU", "EPS_RES", "POLISH_MU", "BandedIpm", "IpmResult", "Polish"]
 
 FloatArray = npt.NDArray[np.float64]
 IntArray = npt.NDArray[np.intp]
 BoolArray = npt.NDArray[np.bool_]
+Polish = Callable[[FloatArray, FloatArray], "tuple[FloatArray, FloatArray] | None"]
+"""``polish(x, y) -> (x, y) or None``: the exact solve of the active set a dual holds."""
 
 EPS_RES = 1e-9
 """Residual tolerance: the rows [m, m/s, m/s^2, m/s^3] and the stationarity (relative to ``1 + |q|``)."""
@@ -67,6 +70,10 @@ STEP_TO_BOUNDARY = 0.995
 
 COLD_FLOOR = 1.0
 """Least slack and multiplier of a cold start."""
+
+POLISH_MU = (1e-4, 1e-7)
+"""Mean complementarities at which the active set is handed to the exact polish (when given). At
+1e-4 the method is 4 iterations in (median; 9 to converge), measured on the QPs of WARM_FLOOR."""
 
 WARM_FLOOR = 1.0
 """Least slack and multiplier of a warm start. A point near the boundary stalls the method:
@@ -90,7 +97,7 @@ class IpmResult:
     converged : bool
         Whether every tolerance was met (and the iterate is finite).
     reason : str
-        ``"converged"``, ``"iteration cap"``, ``"deadline"`` or ``"numerical"``.
+        ``"converged"``, ``"polished"``, ``"iteration cap"``, ``"deadline"`` or ``"numerical"``.
     residual : float
         The largest scaled residual of the last iterate.
     """
@@ -317,7 +324,8 @@ class BandedIpm:
 
     def solve(self, Px: FloatArray, Ax: FloatArray, q: FloatArray, lb: FloatArray, ub: FloatArray,
               warm: tuple[FloatArray, FloatArray] | None = None, max_iter: int = 50,
-              deadline: float = math.inf, trace: list[float] | None = None) -> IpmResult:
+              deadline: float = math.inf, trace: list[float] | None = None,
+              polish: Polish | None = None) -> IpmResult:
         """Solve ``min 1/2 x'Px + q'x, lb <= A x <= ub`` on the layout's structure.
 
         Parameters
@@ -340,6 +348,12 @@ class BandedIpm:
             at the measured cost :attr:`iter_cost_s`.
         trace : list, optional
             If given, the mean complementarity of every iterate is appended to it.
+        polish : callable, optional
+            ``polish(x, y) -> (x, y) or None``: an exact solve of the active set that
+            the dual ``y`` holds (a one-sided constraint counts as active when its
+            multiplier exceeds its slack). It is tried when the mean complementarity
+            first falls below each of :data:`POLISH_MU`; an answer ends the method
+            (reason ``"polished"``): the exact optimum, found iterations earlier.
 
         Returns
         -------
@@ -401,10 +415,20 @@ class BandedIpm:
         reason = "iteration cap"
         res = math.inf
         exact = False  # whether the residuals are recomputed every iteration
+        polish_at = list(POLISH_MU) if polish is not None else []
         while True:
             mu = float(t @ z) / ns if ns else 0.0
             if trace is not None:
                 trace.append(mu)
+            if polish_at and mu <= polish_at[0] and polish is not None:
+                while polish_at and mu <= polish_at[0]:
+                    polish_at.pop(0)
+                guess = np.asarray(np.bincount(sd.row, weights=np.where(z > t, -sd.sign * z, 0.0), minlength=m),
+                                   dtype=np.float64)
+                guess[eq] = y
+                done = polish(x, guess)
+                if done is not None:
+                    return IpmResult(done[0], done[1], it, True, "polished", 0.0)
             if mu <= EPS_MU or exact:
                 # The residuals below are updated by (1 - step) each iteration, which is exact
                 # up to the rounding of the linear solves: recompute them before stopping.
@@ -464,8 +488,7 @@ class BandedIpm:
             rd *= keep
             re *= keep
             ri *= keep
-        w = np.zeros(m)
-        np.add.at(w, sd.row, -sd.sign * z)
+        w = np.asarray(np.bincount(sd.row, weights=-sd.sign * z, minlength=m), dtype=np.float64)
         w[eq] = y
         ok = reason == "converged" and math.isfinite(float(x.sum()))
         return IpmResult(x, w, it, ok, reason if ok or reason != "converged" else "numerical", res)
