@@ -1,19 +1,21 @@
-"""The index maps of mpc-qp's stage-ordered banded KKT system (built once per layout).
+"""The index maps of mpc-qp's stage-ordered banded KKT systems (built once per layout).
 
-Apart from the banded path (:mod:`~mpc_acc.controllers.mpc_qp.paths.banded`) so that
-the parametric maps, which are built on the same system, depend on the layout alone.
+Apart from the banded paths (:mod:`~mpc_acc.controllers.mpc_qp.paths.banded`,
+:mod:`~mpc_acc.controllers.mpc_qp.paths.banded_soft`) so that the parametric maps,
+which are built on the bound system, depend on the layout alone.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Literal, overload
 
 import numpy as np
 import numpy.typing as npt
 
-from mpc_acc.controllers.mpc_qp.layout import QpLayout
+from mpc_acc.controllers.mpc_qp.layout import QpLayout, RowKind
 
-__all__ = ["BandedLayout", "banded_layout"]
+__all__ = ["BandedLayout", "SoftBandedLayout", "banded_layout"]
 
 IntArray = npt.NDArray[np.intp]
 
@@ -48,8 +50,57 @@ class BandedLayout:
     eq_pos: IntArray
 
 
-def banded_layout(layout: QpLayout, bounds: bool) -> BandedLayout:
-    """Layout of the banded KKT system, with or without the bound rows.
+@dataclass(frozen=True)
+class SoftBandedLayout(BandedLayout):
+    """Index maps of the stage-ordered banded KKT system with the slacks (see :func:`banded_layout`).
+
+    The candidate rows are every inequality row. Those that bound one variable
+    (acceleration, speed, jerk, slack bounds) are not unknowns of the system:
+    while one is active it *fixes* its variable, i.e. the variable's stationarity
+    row is replaced by the row itself (``c x_i = bound``) and its multiplier is
+    recovered afterwards from that stationarity row. The others (the time-gap and
+    set-speed rows) have a multiplier among the unknowns, like the bound rows of
+    :class:`BandedLayout` (``bound_rows``, ``bound_pos``, ``a_bound``).
+    """
+
+    cand_rows: IntArray
+    """Every candidate (inequality) row, in row order: the order of the path's active set."""
+    mult_idx: IntArray
+    """Positions in ``cand_rows`` of the rows with a multiplier unknown (``bound_rows``)."""
+    fix_idx: IntArray
+    """Positions in ``cand_rows`` of the rows that fix their variable."""
+    fix_rows: IntArray
+    """Those rows."""
+    fix_var: IntArray
+    """The variable each fixes (one fixing row per variable)."""
+    fix_pos: IntArray
+    """The KKT position of that variable (its stationarity row)."""
+    fix_coef: IntArray
+    """Index in the CSC values of A of the row's coefficient on its variable."""
+    fix_diag: IntArray
+    """Flat position of the diagonal entry ``(fix_pos, fix_pos)``."""
+    stat_ent: IntArray
+    """Entries (indices into ``flat[:p_src.size + n_a]``, the stationarity side) in a fixed variable's row."""
+    stat_fix: IntArray
+    """Which fixing row (index into ``fix_rows``) each of those entries belongs to."""
+    stat_col: IntArray
+    """Their KKT column."""
+
+
+@overload
+def banded_layout(layout: QpLayout, bounds: bool, soft: Literal[False] = False) -> BandedLayout: ...
+
+
+@overload
+def banded_layout(layout: QpLayout, bounds: bool, soft: Literal[True]) -> SoftBandedLayout: ...
+
+
+def banded_layout(layout: QpLayout, bounds: bool, soft: bool = False) -> BandedLayout:
+    """Layout of the banded KKT system, with or without the bound rows, and with or without the slacks.
+
+    With ``soft=True`` the slacks are unknowns too and the soft and slack rows are
+    candidate rows (:class:`SoftBandedLayout`, built by :func:`_soft_layout`);
+    ``soft=False`` is the system described below (the banded and parametric paths').
 
     Unknowns, stage by stage: the multipliers of the three rows that define ``x_k``
     (initial state for ``k = 0``, else the dynamics of stage ``k - 1``), ``x_k``, (the
@@ -60,6 +111,8 @@ def banded_layout(layout: QpLayout, bounds: bool) -> BandedLayout:
     of P and A given to OSQP, so it is the same QP by construction. The bound rows are
     the layout's ``bound`` blocks, placed by their ``attach``.
     """
+    if soft:
+        return _soft_layout(layout, bounds)
     L = layout
     N, n, m, r_dyn = L.N, L.n, L.m, L.r_dyn
     on_state = [b for b in L.bound_blocks if b.attach == "state"]
@@ -114,4 +167,121 @@ def banded_layout(layout: QpLayout, bounds: bool) -> BandedLayout:
         a_bound=a_bound, a_bound_row=a_row[a_src][a_bound], bound_rows=bound_rows, bound_pos=bpos,
         variables=variables, var_pos=pos_var[variables], rows=rows, row_pos=pos_row[rows],
         eq_rows=eq_rows, eq_pos=pos_row[eq_rows],
+    )
+
+
+def _row_stage(layout: QpLayout, row: int) -> int:
+    """The stage of an inequality row: ``j`` for row ``j`` of an input block, else ``j + 1`` (a stage end)."""
+    for b in layout.blocks.values():
+        if b.start <= row < b.stop:
+            j = (row - b.start) // b.per_stage
+            return j if b.attach == "input" else j + 1
+    raise IndexError(row)  # pragma: no cover - rows come from the layout
+
+
+def _soft_layout(layout: QpLayout, bounds: bool) -> SoftBandedLayout:
+    """The banded KKT system with the slacks as unknowns and every inequality row a candidate.
+
+    Unknowns, stage by stage: the multipliers of the three rows that define ``x_k``,
+    the multipliers of the stage's multi-variable candidate rows (time gap, set
+    speed), ``x_k``, the slacks of stage end ``k``, ``u_k``. Every row still couples
+    only neighbouring stages: kl = ku = 6 at any N (the bandwidth of the
+    interior-point method's system, :mod:`~mpc_acc.controllers.mpc_qp.ipm`), with
+    11 N + 6 unknowns. A candidate row on one variable fixes it while active (see
+    :class:`SoftBandedLayout`): the first such row of a variable does, a second one
+    on the same variable becomes a multiplier unknown.
+    """
+    L = layout
+    N, n, m, r_dyn = L.N, L.n, L.m, L.r_dyn
+    kinds = (RowKind.BOUND, RowKind.SOFT, RowKind.SLACK) if bounds else (RowKind.SOFT, RowKind.SLACK)
+    cand = np.concatenate([np.arange(b.start, b.stop) for b in L.blocks.values() if b.kind in kinds])
+    Ar = L.A.tocsr()
+    Ar.sort_indices()
+    kind_of = {b.name: b.kind for b in L.blocks.values()}
+    single_kind = np.zeros(m, dtype=bool)
+    for b in L.blocks.values():
+        if kind_of[b.name] in (RowKind.BOUND, RowKind.SLACK):
+            single_kind[b.start:b.stop] = True
+    fixed_by = np.full(n, -1, dtype=np.intp)
+    mult: list[int] = []
+    fix: list[int] = []
+    for r in cand.tolist():
+        cols = Ar.indices[Ar.indptr[r]:Ar.indptr[r + 1]]
+        if single_kind[r] and cols.size == 1 and fixed_by[cols[0]] < 0:
+            fixed_by[cols[0]] = r
+            fix.append(r)
+        else:
+            mult.append(r)
+    # Stages: the slacks take the stage of the rows they appear in.
+    var_stage = np.full(n, -1, dtype=np.intp)
+    var_stage[:L.nx] = np.arange(L.nx) // 3
+    var_stage[L.iu:L.iu + N] = np.arange(N)
+    for r in cand.tolist():
+        for c in Ar.indices[Ar.indptr[r]:Ar.indptr[r + 1]].tolist():
+            if c >= L.isg and var_stage[c] < 0:
+                var_stage[c] = _row_stage(L, r)
+    slack_vars = np.arange(L.isg, n)
+    if np.any(var_stage[slack_vars] < 0):  # pragma: no cover - structural invariant
+        raise AssertionError("banded KKT: a slack appears in no candidate row")
+    mult_stage = {r: _row_stage(L, r) for r in mult}
+    seq: list[tuple[bool, int]] = []  # (is a row, index)
+    for k in range(N + 1):
+        first = 0 if k == 0 else r_dyn + 3 * (k - 1)
+        seq += [(True, r) for r in range(first, first + 3)]
+        seq += [(True, r) for r in mult if mult_stage[r] == k]
+        seq += [(False, 3 * k + i) for i in range(3)]
+        seq += [(False, int(c)) for c in slack_vars if var_stage[c] == k]
+        if k < N:
+            seq += [(False, L.iu + k)]
+    M = len(seq)
+    pos_var = np.full(n, -1, dtype=np.intp)
+    pos_row = np.full(m, -1, dtype=np.intp)
+    for p, (is_row, i) in enumerate(seq):
+        (pos_row if is_row else pos_var)[i] = p
+    if np.any(pos_var < 0):  # pragma: no cover - structural invariant
+        raise AssertionError("banded KKT: a variable has no place in the soft system")
+    mult_rows = np.asarray(mult, dtype=np.intp)
+    fix_rows = np.asarray(fix, dtype=np.intp)
+    fix_var = np.array([int(Ar.indices[Ar.indptr[r]]) for r in fix], dtype=np.intp)
+    P, A = L.P, L.A
+    p_col = np.repeat(np.arange(n), np.diff(P.indptr))
+    p_row = P.indices
+    p_src = np.arange(p_row.size)
+    off = p_src[p_row != p_col]
+    a_col = np.repeat(np.arange(n), np.diff(A.indptr))
+    a_row = A.indices
+    a_src = np.flatnonzero(pos_row[a_row] >= 0)
+    bpos = pos_row[mult_rows]
+    fpos = pos_var[fix_var]
+    r_all = np.concatenate([pos_var[p_row[p_src]], pos_var[p_col[off]],
+                            pos_var[a_col[a_src]], pos_row[a_row[a_src]], bpos])
+    c_all = np.concatenate([pos_var[p_col[p_src]], pos_var[p_row[off]],
+                            pos_row[a_row[a_src]], pos_var[a_col[a_src]], bpos])
+    kl = int(np.max(r_all - c_all))
+    ku = int(np.max(c_all - r_all))
+    is_mult = np.zeros(m, dtype=bool)
+    is_mult[mult_rows] = True
+    a_bound = np.flatnonzero(is_mult[a_row[a_src]])
+    rows = np.flatnonzero(pos_row >= 0)
+    eq_rows = np.setdiff1d(rows, mult_rows)
+    variables = np.arange(n)
+    # The stationarity side: the P entries (both triangles) and A's transpose.
+    n_stat = p_src.size + off.size + a_src.size
+    fix_of_pos = np.full(M, -1, dtype=np.intp)
+    fix_of_pos[fpos] = np.arange(fix_rows.size)
+    stat_ent = np.flatnonzero(fix_of_pos[r_all[:n_stat]] >= 0)
+    fix_coef = np.array([int(A.indptr[c] + np.flatnonzero(A.indices[A.indptr[c]:A.indptr[c + 1]] == r)[0])
+                         for r, c in zip(fix, fix_var.tolist(), strict=True)], dtype=np.intp)
+    cand_pos = np.full(m, -1, dtype=np.intp)
+    cand_pos[cand] = np.arange(cand.size)
+    return SoftBandedLayout(
+        M=M, kl=kl, ku=ku, shape=(2 * kl + ku + 1, M),
+        flat=(kl + ku + r_all - c_all) * M + c_all,
+        p_src=np.concatenate([p_src, off]), a_src=a_src, n_a=a_src.size,
+        a_bound=a_bound, a_bound_row=a_row[a_src][a_bound], bound_rows=mult_rows, bound_pos=bpos,
+        variables=variables, var_pos=pos_var, rows=rows, row_pos=pos_row[rows],
+        eq_rows=eq_rows, eq_pos=pos_row[eq_rows],
+        cand_rows=cand, mult_idx=cand_pos[mult_rows], fix_idx=cand_pos[fix_rows], fix_rows=fix_rows,
+        fix_var=fix_var, fix_pos=fpos, fix_coef=fix_coef, fix_diag=(kl + ku) * M + fpos,
+        stat_ent=stat_ent, stat_fix=fix_of_pos[r_all[stat_ent]], stat_col=c_all[stat_ent],
     )

@@ -1,8 +1,8 @@
 """The solve chain: mpc-qp's paths in order, the step's QP built just as far as each needs.
 
-For the OSQP backend the chain is parametric, closed form, banded, cached KKT,
-OSQP (each one only when its option is on); for a qpsolvers backend it is that
-backend alone. The first path that answers wins; a banded answer also teaches the
+For the OSQP backend the chain is parametric, closed form, banded, banded with
+soft rows, cached KKT, OSQP (each one only when its option is on); for a
+qpsolvers backend it is that backend alone. The first path that answers wins; a banded answer also teaches the
 parametric path its map.
 """
 

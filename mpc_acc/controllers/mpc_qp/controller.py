@@ -70,9 +70,10 @@ Solve order
     Every answer is the QP's optimum, whichever path gives it
     (:mod:`~mpc_acc.controllers.mpc_qp.paths`, :mod:`~mpc_acc.controllers.mpc_qp.chain`):
     the parametric form of a recurring banded solve, the closed form of the
-    approach, the banded exact solve of the guessed active set, the cached
-    general KKT factorisation, else OSQP (polished; re-solved tighter when
-    polishing fails). The first four are exact to rounding and accept a candidate
+    approach, the banded exact solve of the guessed active set (of the bound
+    rows, then of every row with the slacks), the cached general KKT
+    factorisation (off by default), else OSQP (polished; re-solved tighter when
+    polishing fails). The direct paths are exact to rounding and accept a candidate
     only when it satisfies the QP's optimality conditions
     (:mod:`~mpc_acc.controllers.mpc_qp.certificate`). The status of each plan
     says which path answered (:class:`~mpc_acc.controllers.mpc_qp.solution.SolveStatus`).
@@ -101,6 +102,7 @@ from mpc_acc.controllers.mpc_qp.options import MpcQpOptions
 from mpc_acc.controllers.mpc_qp.parametric import ParametricMap
 from mpc_acc.controllers.mpc_qp.paths import (
     BandedPath,
+    BandedSoftPath,
     CachedKktPath,
     ClosedFormPath,
     OsqpPath,
@@ -178,7 +180,7 @@ class MpcQpController(Controller):
         Steps whose command came from a fallback.
     paths : dict of str to SolvePath
         The solve paths in the chain, in order (``"parametric"``, ``"closed_form"``,
-        ``"banded"``, ``"cached_kkt"``, ``"osqp"``, or ``"qpsolvers"``).
+        ``"banded"``, ``"banded_soft"``, ``"cached_kkt"``, ``"osqp"``, or ``"qpsolvers"``).
     """
 
     name = "mpc-qp"
@@ -216,6 +218,8 @@ class MpcQpController(Controller):
                 self.paths["closed_form"] = ClosedFormPath(self._data, self._memory)
             if o.banded:
                 self.paths["banded"] = banded
+                if o.banded_soft:
+                    self.paths["banded_soft"] = BandedSoftPath(self._data, self._memory, o.banded_iter, banded)
             kkt = CachedKktPath(self._data, self._memory) if o.kkt_cache else None
             if kkt is not None:
                 self.paths["cached_kkt"] = kkt
@@ -274,6 +278,11 @@ class MpcQpController(Controller):
     def banded_hits(self) -> int:
         """Solves answered by the banded KKT solve."""
         return self._hits("banded")
+
+    @property
+    def banded_soft_hits(self) -> int:
+        """Solves answered by the banded KKT solve with soft rows."""
+        return self._hits("banded_soft")
 
     @property
     def kkt_hits(self) -> int:

@@ -85,9 +85,12 @@ class SolvePaths(Options):
         True, doc="exact solve of the stage-ordered banded KKT system of the last active set of the acceleration, "
         "speed and jerk bounds (LAPACK gbtrf, linear in N)")
     banded_iter: int = option(6, lo=0, doc="primal-dual active-set updates after a rejected banded candidate [-]")
+    banded_soft: bool = option(
+        True, doc="after the banded path: the same exact banded solve with the slacks as unknowns, for active sets "
+        "with time-gap or set-speed rows (kl = ku = 6, at most 1 + banded_iter factorisations; needs banded)")
     kkt_cache: bool = option(
-        True, doc="exact solve with the cached sparse KKT factorisation of OSQP's last active set while P and A "
-        "stay the same (active sets with soft rows, which the banded path cannot represent)")
+        False, doc="exact solve with the cached sparse KKT factorisation of OSQP's last active set while P and A "
+        "stay the same (~2 ms a factorisation, more than it saves: see docs/performance.md)")
 
 
 @dataclass(frozen=True)

@@ -35,6 +35,8 @@ class SolveStatus(StrEnum):
     CLOSED_FORM = "solved (closed form)"
     PARAMETRIC = "solved (parametric KKT)"
     BANDED = "solved (banded KKT)"
+    BANDED_SOFT = "solved (banded KKT, soft rows)"
+    """The banded exact solve of an active set with time-gap or set-speed rows."""
     CACHED_KKT = "solved (cached KKT)"
     OSQP = "solved"
     """OSQP solved it (a qpsolvers backend that solves reports this too)."""

@@ -8,6 +8,8 @@ Every path that answers a step records here what the next step may use:
 * :attr:`SolutionMemory.active`: the active acceleration, speed and jerk bounds
   when the banded, parametric or closed-form path found the solution (None
   otherwise: the guess then comes from the dual);
+* :attr:`SolutionMemory.soft_active`: the active set of every inequality row when
+  the soft banded path found the solution (any other path's answer clears it);
 * :attr:`SolutionMemory.stable`: ``(A key, P values)`` of the last solve, so that
   the cached-KKT path factorises an active set only once P and A have stayed the
   same for two solves (never on every step of an approach).
@@ -50,11 +52,14 @@ class SolutionMemory:
         Whether its grid had every stage one ``dt`` (the shift then applies).
     active : tuple of ndarray or None
         Active bounds of the last solution, when a direct path found it.
+    soft_active : tuple of ndarray or None
+        Active lower and upper inequality rows (``SoftBandedLayout.cand_rows`` order) of the
+        last solution, when the soft banded path found it; cleared by every record.
     stable : tuple or None
         ``(A key, P values)`` of the last solve.
     """
 
-    __slots__ = ("_lazy", "_y", "_z", "active", "empty", "layout", "stable", "t0", "uniform")
+    __slots__ = ("_lazy", "_y", "_z", "active", "empty", "layout", "soft_active", "stable", "t0", "uniform")
 
     def __init__(self, layout: QpLayout) -> None:
         self.layout = layout
@@ -64,6 +69,7 @@ class SolutionMemory:
         self.t0 = np.nan
         self.uniform = False
         self.active: ActiveSet | None = None
+        self.soft_active: ActiveSet | None = None
         self.stable: tuple[float, FloatArray] | None = None
         nb = layout.bound_rows.size
         self.empty: ActiveSet = (np.zeros(nb, dtype=bool), np.zeros(nb, dtype=bool))
@@ -92,6 +98,7 @@ class SolutionMemory:
         if y is None:
             self._materialise()
         self._lazy = None
+        self.soft_active = None
         self._z = z
         if y is not None:
             self._y = y
@@ -100,6 +107,7 @@ class SolutionMemory:
     def record_lazy(self, pm: ParametricMap, out: FloatArray, th: FloatArray, t0: float, uniform: bool) -> None:
         """Keep a parametric step: its map builds primal and dual on first use."""
         self._lazy = (pm, out, th)
+        self.soft_active = None
         self.t0, self.uniform = t0, uniform
 
     def warm_start(self, step: StepData) -> tuple[FloatArray, FloatArray]:

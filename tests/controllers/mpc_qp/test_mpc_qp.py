@@ -298,12 +298,13 @@ def test_time_gap_kept_in_closed_loop(name):
 def test_cached_kkt_matches_qp_backends():
     # Steady following behind a constant-speed leader: the banded path keeps the gbtrf
     # factors of its active set, and (with banded = 0) the general KKT factorisation of
-    # the active set OSQP found is cached after two solves; later steps are solved exactly
-    # with them. Each such plan must equal an independent interior-point solve of the same
-    # QP (clarabel) and the OSQP path (kkt_cache = banded = 0) to solver accuracy.
+    # the active set OSQP found is cached after two solves (kkt_cache = 1, off by default);
+    # later steps are solved exactly with them. Each such plan must equal an independent
+    # interior-point solve of the same QP (clarabel) and the OSQP path (kkt_cache = banded = 0)
+    # to solver accuracy.
     gap = _cfg("jis-d0801").headway(15.0, 15.0) + 0.5
     plans = {}
-    runs = (("parametric", {}), ("banded", {"parametric": 0}), ("kkt", {"banded": 0}),
+    runs = (("parametric", {}), ("banded", {"parametric": 0}), ("kkt", {"banded": 0, "kkt_cache": 1}),
             ("osqp", {"kkt_cache": 0, "banded": 0}))
     for name, options in runs:
         ctrl = MpcQpController(_cfg("jis-d0801", options=options))

@@ -21,8 +21,9 @@ OLD_KEYS = {
     "sigma", "alpha", "adaptive_rho", "adaptive_rho_interval", "check_termination", "polish_refine_iter",
     "kkt_cache", "banded", "banded_iter", "fast_path", "parametric", "regulate_inside",
 }
+NEW_KEYS = {"banded_soft"}  # options added since
 BOOLS = {"polish", "uniform_stages", "adaptive_rho", "kkt_cache", "banded", "fast_path", "parametric",
-         "regulate_inside"}
+         "regulate_inside", "banded_soft"}
 INTS = {"hold_steps", "osqp_scaling", "max_iter", "adaptive_rho_interval", "check_termination",
         "polish_refine_iter", "banded_iter"}
 
@@ -33,7 +34,7 @@ def _cfg(**options):
 
 def test_every_old_key_is_an_option_with_its_type():
     types = MpcQpOptions.field_types()
-    assert set(types) == OLD_KEYS
+    assert set(types) == OLD_KEYS | NEW_KEYS
     for name, kind in types.items():
         want = bool if name in BOOLS else int if name in INTS else float
         assert kind is want, (name, kind)
@@ -48,7 +49,7 @@ def test_every_option_is_documented():
 def test_groups_partition_the_options():
     groups = (Weights, Planning, SolvePaths, OsqpSettings)
     names = [f.name for g in groups for f in dataclasses.fields(g)]
-    assert sorted(names) == sorted(OLD_KEYS) and len(names) == len(set(names))
+    assert sorted(names) == sorted(OLD_KEYS | NEW_KEYS) and len(names) == len(set(names))
     o = MpcQpOptions.from_mapping({"w_u": 3.0, "eps": 1e-4, "banded": False, "hold_steps": 2}, owner="mpc-qp")
     assert o.weights.w_u == 3.0 and o.osqp.eps == 1e-4 and o.solve_paths.banded is False
     assert o.planning.hold_steps == 2 and o.weights == Weights(w_u=3.0)

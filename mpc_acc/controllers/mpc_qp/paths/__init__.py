@@ -6,6 +6,7 @@ path                stage needed   answers
 parametric          grid           steady following: a recurring banded solve, one mat-vec
 closed form         bounds         an approach with no active inequality
 banded              matrices       the guessed active set of the bound rows, exactly
+banded, soft rows   matrices       the guessed active set of every row (slacks free), exactly
 cached KKT          matrices       OSQP's last active set (with soft rows), exactly
 OSQP                matrices       everything else (the last resort of the OSQP backend)
 qpsolvers           matrices       every step, cold (any other backend)
@@ -16,10 +17,12 @@ Each has ``stage``, ``hits`` and ``try_solve(step) -> Solution | None``
 """
 
 from mpc_acc.controllers.mpc_qp.paths.banded import BandedPath
+from mpc_acc.controllers.mpc_qp.paths.banded_soft import BandedSoftPath
 from mpc_acc.controllers.mpc_qp.paths.cached_kkt import CachedKktPath
 from mpc_acc.controllers.mpc_qp.paths.closed_form import ClosedFormPath
 from mpc_acc.controllers.mpc_qp.paths.osqp import OsqpPath
 from mpc_acc.controllers.mpc_qp.paths.parametric import ParametricPath
 from mpc_acc.controllers.mpc_qp.paths.qpsolvers import QpSolversPath
 
-__all__ = ["BandedPath", "CachedKktPath", "ClosedFormPath", "OsqpPath", "ParametricPath", "QpSolversPath"]
+__all__ = ["BandedPath", "BandedSoftPath", "CachedKktPath", "ClosedFormPath", "OsqpPath", "ParametricPath",
+           "QpSolversPath"]

@@ -65,6 +65,14 @@ class BandedPath:
         Steps answered.
     layouts : tuple of BandedLayout
         The systems without and with the bound rows.
+    tried : int
+        Candidates solved on the last step.
+    left : tuple or None
+        When the last step was left because a candidate violated a soft or slack row:
+        that candidate's active bounds less the wrong-signed ones and its row
+        violations below and above (every row); the soft banded path
+        (:mod:`~mpc_acc.controllers.mpc_qp.paths.banded_soft`) continues from there.
+        None otherwise.
     """
 
     stage: ClassVar[Stage] = Stage.MATRICES
@@ -81,6 +89,8 @@ class BandedPath:
         self._slack_rows, self._slack_vars = slice(L.r_slack, L.m), slice(L.isg, L.n)
         # gbtrf factors of the banded KKT systems last used: (grid key, Px, active set, LU, pivots).
         self._factors: list[tuple[float, FloatArray, bytes, FloatArray, npt.NDArray[np.int32]]] = []
+        self.left: tuple[BoolArray, BoolArray, FloatArray, FloatArray] | None = None
+        self.tried = 0
         self.hits = 0
 
     def representable(self, y: FloatArray) -> bool:
@@ -128,6 +138,8 @@ class BandedPath:
         key, Ax, Px, lb, ub = step.T_h, step.Ax, step.Px, step.lbd, step.ubd
         mem = self._memory
         nb = self._nb
+        self.left = None
+        self.tried = 0
         if mem.active is not None:  # the last solution came from here: its active set
             lower, upper = mem.active
         else:
@@ -142,7 +154,8 @@ class BandedPath:
                 lower, upper = active_from_dual(yp[self.layouts[1].bound_rows])
         tol = ROW_TOL
         matvec = step.matvec_A
-        for _ in range(1 + self._max_updates):
+        for tried in range(1, 2 + self._max_updates):
+            self.tried = tried
             act = lower | upper
             bounds = bool(act.any())
             lay = self.layouts[1] if bounds else self.layouts[0]
@@ -177,6 +190,7 @@ class BandedPath:
                 return Solution(SolveStatus.BANDED, True, z, None, None, 0, time.perf_counter() - t0)
             soft = self._soft_on
             if max(float(below[soft].max()), float(above[soft].max())) > tol:
+                self.left = (lower & ~wrong, upper & ~wrong, below, above)
                 break
             br = self.layouts[1].bound_rows
             new_lower = (lower & ~wrong) | (below[br] > tol)

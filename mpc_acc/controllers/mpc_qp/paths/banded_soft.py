@@ -1,0 +1,315 @@
+"""The banded exact solve with the soft rows: active sets that hold a time-gap or set-speed row.
+
+The banded path (:mod:`~mpc_acc.controllers.mpc_qp.paths.banded`) fixes the
+slacks at zero and takes the soft rows as inactive; a step on which a time-gap
+row (a follower too close behind a braking leader) or a set-speed row (faster
+than the set speed) binds is beyond it. This path solves the KKT system of a
+guessed active set of *every* inequality row, with the slacks among the
+unknowns (:class:`~mpc_acc.controllers.mpc_qp.banded_layout.SoftBandedLayout`):
+still banded (kl = ku = 6), factorised by LAPACK's gbtrf in time linear in N
+and kept while the grid, P and the active set stay the same.
+
+The guess is this path's own last active set when it found the last solution,
+else the active set of the last dual (:func:`~mpc_acc.controllers.mpc_qp.certificate.active_from_dual`).
+A candidate is accepted only if every row of the QP is within
+:data:`~mpc_acc.controllers.mpc_qp.certificate.ROW_TOL` and every active row's
+multiplier has the optimal sign: stationarity, the active rows and the zero
+multipliers of the inactive ones hold by construction, so it then satisfies the
+KKT conditions of the convex QP, i.e. it is its solution. Otherwise up to
+``banded_iter`` primal-dual active-set updates follow (violated rows enter,
+wrong-signed ones leave), each one factorisation at most: a step costs at most
+``1 + banded_iter`` factorisations here.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from typing import ClassVar, NamedTuple
+
+import numpy as np
+import numpy.typing as npt
+from scipy.linalg.lapack import dgbtrf, dgbtrs
+
+from mpc_acc.controllers.mpc_qp.banded_layout import banded_layout
+from mpc_acc.controllers.mpc_qp.certificate import ROW_TOL, active_from_dual, feasible, row_violations, wrong_signs
+from mpc_acc.controllers.mpc_qp.data import StepData
+from mpc_acc.controllers.mpc_qp.paths.banded import BandedPath
+from mpc_acc.controllers.mpc_qp.solution import Solution, SolveStatus, Stage
+from mpc_acc.controllers.mpc_qp.warm import SolutionMemory
+
+__all__ = ["BandedSoftPath", "SoftFactors"]
+
+FloatArray = npt.NDArray[np.float64]
+BoolArray = npt.NDArray[np.bool_]
+Pivots = npt.NDArray[np.int32]
+
+_FACTORS_KEPT = 4  # gbtrf factorisations kept (the most recent systems)
+
+MIN_TRIES = 2
+"""Candidates this path tries at least, whatever the banded path used of the budget."""
+
+REGULARISATION = 1e-12
+"""``-eps`` on the diagonal of the active rows' multipliers: the guess read off a dual may
+hold rows that are linearly dependent (behind a braking leader the acceleration bound is
+reached exactly at the end of a ramp at the jerk limit, so the acceleration row and the
+jerk rows of the ramp fix the same value), which would make the system singular. An
+active row is then held to ``eps |y|`` (~1e-9 at most), far within ROW_TOL, and the
+multipliers are split between the dependent rows; stationarity holds as without it."""
+
+
+class SoftFactors:
+    """The gbtrf factors of one active set's system, with what recovers the fixing rows' multipliers.
+
+    Attributes
+    ----------
+    lu, piv : ndarray
+        LAPACK gbtrf's factors and pivots.
+    stat_vals : ndarray
+        The values of the stationarity entries of the fixed variables' rows
+        (``SoftBandedLayout.stat_ent``), to recover their multipliers.
+    coef : ndarray
+        The fixing rows' coefficients on their variables.
+    """
+
+    __slots__ = ("coef", "lu", "piv", "stat_vals")
+
+    def __init__(self, lu: FloatArray, piv: Pivots, stat_vals: FloatArray, coef: FloatArray) -> None:
+        self.lu, self.piv, self.stat_vals, self.coef = lu, piv, stat_vals, coef
+
+
+class _Base(NamedTuple):
+    """The system of one grid and P with no candidate row active, and its values the updates need."""
+
+    key: float
+    Px: FloatArray
+    ab: FloatArray
+    cons_vals: FloatArray
+    """Values of the multiplier rows' constraint-side entries."""
+    stat_vals: FloatArray
+    """Values of the fixed variables' stationarity entries (``SoftBandedLayout.stat_ent``)."""
+    stat_scale: FloatArray
+    """``eps / c`` for each of those entries."""
+    coef: FloatArray
+    """The fixing rows' coefficients."""
+
+
+class BandedSoftPath:
+    """The banded exact solve of a guessed active set of every inequality row (``options.banded_soft``).
+
+    Parameters
+    ----------
+    step : StepData
+        The controller's per-step QP.
+    memory : SolutionMemory
+        The last solution (the active-set guess; this path records its answers there).
+    max_updates : int
+        Primal-dual active-set updates after a rejected candidate (``banded_iter``).
+    banded : BandedPath, optional
+        The banded path before this one in the chain: a step it left because of a
+        soft row is continued from its last candidate, within the same budget.
+
+    Attributes
+    ----------
+    hits : int
+        Steps answered.
+    factorisations : int
+        gbtrf factorisations made (a cached one is not counted again).
+    layout : SoftBandedLayout
+        The system's index maps.
+    """
+
+    stage: ClassVar[Stage] = Stage.MATRICES
+    status: ClassVar[SolveStatus] = SolveStatus.BANDED_SOFT
+
+    def __init__(self, step: StepData, memory: SolutionMemory, max_updates: int,
+                 banded: BandedPath | None = None) -> None:
+        L = step.layout
+        self._memory = memory
+        self._banded = banded
+        self._max_updates = max_updates
+        self.layout = lay = banded_layout(L, True, soft=True)
+        self._n, self._m = L.n, L.m
+        self._cand = lay.cand_rows
+        self._nc = lay.cand_rows.size
+        # The one-stage shift of the warm start on the candidate rows (contiguous, last in the QP).
+        self._shift = L.perm_y[lay.cand_rows] - lay.cand_rows[0]
+        self._slack_idx = np.flatnonzero(lay.cand_rows >= L.r_slack)
+        n_p, n_a = lay.p_src.size, lay.n_a
+        mult_of_row = np.full(L.m, -1, dtype=np.intp)
+        mult_of_row[lay.bound_rows] = np.arange(lay.bound_rows.size)
+        self._cons_mult = mult_of_row[lay.a_bound_row]  # which multiplier row each entry belongs to
+        self._cons_flat = lay.flat[n_p + n_a + lay.a_bound]  # flat positions of their constraint-side entries
+        self._mdiag_flat = lay.flat[n_p + 2 * n_a:]
+        self._stat_flat = lay.flat[lay.stat_ent]
+        self._base_last: _Base | None = None
+        # (grid key, Px, active set, factors) of the systems last used.
+        self._factors: list[tuple[float, FloatArray, bytes, SoftFactors]] = []
+        self.hits = 0
+        self.factorisations = 0
+
+    def _base(self, key: float, Ax: FloatArray, Px: FloatArray) -> _Base:
+        """The system of a grid and P with no candidate row active (cached with the factors)."""
+        base = self._base_last
+        if base is not None and base.key == key and base.Px is Px:
+            return base
+        lay = self.layout
+        ab = np.zeros(lay.shape)
+        abf = ab.ravel()  # a view: ab is contiguous
+        fl = lay.flat
+        n_p, n_a = lay.p_src.size, lay.n_a
+        vals = np.concatenate([Px[lay.p_src], Ax[lay.a_src], Ax[lay.a_src]])
+        abf[fl[:n_p + 2 * n_a]] = vals
+        # An inactive multiplier's row reads "it is zero" (unit diagonal, zero rhs).
+        abf[self._cons_flat] = 0.0
+        abf[self._mdiag_flat] = 1.0
+        coef = Ax[lay.fix_coef]
+        base = _Base(key, Px, ab, vals[n_p + n_a:][lay.a_bound], vals[lay.stat_ent],
+                     REGULARISATION / coef[lay.stat_fix], coef)
+        self._base_last = base
+        return base
+
+    def factor(self, key: float, Ax: FloatArray, Px: FloatArray, lower: BoolArray,
+               upper: BoolArray) -> SoftFactors | None:
+        """The gbtrf factors of the system of an active set (``cand_rows`` order), cached by (grid, P, set)."""
+        act = lower | upper
+        tag = act.tobytes()
+        cache = self._factors
+        for entry in reversed(cache):  # the most recent first
+            if entry[0] == key and entry[1] is Px and entry[2] == tag:
+                return entry[3]
+        lay = self.layout
+        base = self._base(key, Ax, Px)
+        ab = base.ab.copy()
+        abf = ab.ravel()
+        # An active multiplier's row is its row of A, with the regularisation -eps on the diagonal.
+        m_on = act[lay.mult_idx]
+        sel = m_on[self._cons_mult]
+        abf[self._cons_flat[sel]] = base.cons_vals[sel]
+        abf[self._mdiag_flat[m_on]] = -REGULARISATION
+        # An active fixing row takes its variable's stationarity row's place: with the
+        # multiplier eliminated from [[P, c e_i], [c e_i', -eps]], it reads
+        # c x_i + (eps / c) (stationarity row) = bound - (eps / c) q_i.
+        f_on = act[lay.fix_idx]
+        sel = f_on[lay.stat_fix]
+        abf[self._stat_flat[sel]] *= base.stat_scale[sel]
+        abf[lay.fix_diag[f_on]] += base.coef[f_on]
+        lu, piv, info = dgbtrf(ab, lay.kl, lay.ku, overwrite_ab=1)
+        self.factorisations += 1
+        if info != 0:
+            return None
+        fac = SoftFactors(lu, piv, base.stat_vals, base.coef)
+        if len(cache) >= _FACTORS_KEPT:
+            cache.pop(0)
+        cache.append((key, Px, tag, fac))
+        return fac
+
+    def _guess(self, step: StepData, lb_c: FloatArray, ub_c: FloatArray) -> tuple[BoolArray, BoolArray, int] | None:
+        """The starting active set and the candidates to try, or None to leave the step.
+
+        In this order: this path's own last set, when it found the last solution;
+        the banded path's last candidate updated, when a soft row made that path
+        leave the step (the same primal-dual update, now with the soft rows); the
+        set of the last dual. The own set and the dual's are advanced by one stage,
+        as the warm start is, when both grids are uniform and one step has elapsed
+        (the stage where a bound starts or stops binding moves by one a step). A
+        step the banded path gave up on bound rows alone is left unless that shift
+        makes the guess another one than the banded path's. The candidates are
+        what the banded path left of ``1 + banded_iter``, at least :data:`MIN_TRIES`.
+        """
+        mem = self._memory
+        banded = self._banded
+        tried = banded.tried if banded is not None else 0
+        budget = max(MIN_TRIES, 1 + self._max_updates - tried)
+        dt = step.dt
+        shift = mem.uniform and step.h == dt and abs(step.t0 - mem.t0 - dt) < 1e-6 * dt
+        if mem.soft_active is not None:
+            lower, upper = mem.soft_active
+        elif banded is not None and banded.left is not None:
+            lo_b, up_b, below, above = banded.left
+            nb = lo_b.size
+            lower = below[self._cand] > ROW_TOL
+            upper = above[self._cand] > ROW_TOL
+            lower[:nb] |= lo_b
+            upper[:nb] |= up_b
+            lower[self._slack_idx] = True  # the banded candidate's slacks sit at their bound zero
+            shift = False  # a candidate of this step
+        else:
+            y = mem.dual
+            if y is None:
+                lower = np.zeros(self._nc, dtype=bool)
+                lower[self._slack_idx] = True
+                upper = np.zeros(self._nc, dtype=bool)
+            elif banded is not None and tried > 0 and not shift:
+                return None  # the banded path's own guess and updates, which it gave up on
+            else:
+                lower, upper = active_from_dual(y[self._cand])
+        if shift:
+            lower, upper = lower[self._shift], upper[self._shift]
+        # A bound at infinity is never active (a guess from a dual of other bounds).
+        return lower & np.isfinite(lb_c), upper & np.isfinite(ub_c), budget
+
+    def try_solve(self, step: StepData) -> Solution | None:
+        """The step's optimum from the banded system of its active set, or None.
+
+        Works in deviation coordinates (``step.lbd, step.ubd``); records primal, dual
+        and active set in the memory when it answers, and forgets the active set when
+        not.
+        """
+        t0 = time.perf_counter()
+        key, Ax, Px, lb, ub, q = step.T_h, step.Ax, step.Px, step.lbd, step.ubd, step.q
+        lay = self.layout
+        mem = self._memory
+        cand = self._cand
+        lb_c, ub_c = lb[cand], ub[cand]
+        guess = self._guess(step, lb_c, ub_c)
+        if guess is None:
+            mem.soft_active = None
+            return None
+        lower, upper, budget = guess
+        tol = ROW_TOL
+        base = np.zeros(lay.M)
+        base[lay.var_pos] = -q
+        base[lay.eq_pos] = lb[lay.eq_rows]
+        mi, fi = lay.mult_idx, lay.fix_idx
+        q_fix = q[lay.fix_var]
+        for _ in range(budget):
+            fac = self.factor(key, Ax, Px, lower, upper)
+            if fac is None:
+                break
+            bound = np.where(upper, ub_c, np.where(lower, lb_c, 0.0))
+            rhs = base.copy()
+            rhs[lay.bound_pos] = bound[mi]
+            fixed = lower[fi] | upper[fi]
+            rhs[lay.fix_pos[fixed]] = bound[fi][fixed] + REGULARISATION * rhs[lay.fix_pos[fixed]] / fac.coef[fixed]
+            sol, info = dgbtrs(fac.lu, lay.kl, lay.ku, rhs[:, None], fac.piv, overwrite_b=1)
+            sol = sol[:, 0]
+            if info != 0 or not math.isfinite(float(sol.sum())):
+                break
+            x = sol[lay.var_pos]
+            # Multipliers of the fixing rows, from their variables' stationarity rows.
+            g = np.bincount(lay.stat_fix, weights=fac.stat_vals * sol[lay.stat_col], minlength=fi.size)
+            lam = np.zeros(self._nc)
+            lam[mi] = sol[lay.bound_pos]
+            lam[fi] = np.where(fixed, (-q_fix - g) / fac.coef, 0.0)
+            below, above = row_violations(step.matvec_A(x), lb, ub)
+            wrong = wrong_signs(lam, lower, upper)
+            if feasible(below, above, tol) and not wrong.any():
+                y = np.zeros(self._m)
+                y[lay.rows] = sol[lay.row_pos]
+                y[cand] = lam
+                self.hits += 1
+                z = x + step.z_ref
+                mem.record(z, y, step.t0, step.uniform)
+                # The banded path reads the dual (its guess) when this path's set holds soft rows.
+                mem.active = None
+                mem.soft_active = (lower, upper)
+                mem.stable = (key, Px)
+                return Solution(SolveStatus.BANDED_SOFT, True, z, None, None, 0, time.perf_counter() - t0)
+            new_lower = (lower & ~wrong) | (below[cand] > tol)
+            new_upper = (upper & ~wrong) | (above[cand] > tol)
+            if np.array_equal(new_lower, lower) and np.array_equal(new_upper, upper):
+                break
+            lower, upper = new_lower, new_upper
+        mem.soft_active = None
+        return None
