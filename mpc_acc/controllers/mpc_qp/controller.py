@@ -260,6 +260,11 @@ class MpcQpController(Controller):
         """Active lower and upper bound rows of the last solution, when a direct path found it."""
         return self._memory.active
 
+    @property
+    def last_dual(self) -> np.ndarray | None:
+        """The dual of the last solution (OSQP's convention, ``P x + q + A'y = 0``), None before the first."""
+        return self._memory.dual
+
     def _hits(self, name: str) -> int:
         path = self.paths.get(name)
         return path.hits if path is not None else 0

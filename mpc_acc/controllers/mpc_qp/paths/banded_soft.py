@@ -34,6 +34,7 @@ from scipy.linalg.lapack import dgbtrf, dgbtrs
 from mpc_acc.controllers.mpc_qp.banded_layout import banded_layout
 from mpc_acc.controllers.mpc_qp.certificate import ROW_TOL, active_from_dual, feasible, row_violations, wrong_signs
 from mpc_acc.controllers.mpc_qp.data import StepData
+from mpc_acc.controllers.mpc_qp.layout import RowKind
 from mpc_acc.controllers.mpc_qp.paths.banded import BandedPath
 from mpc_acc.controllers.mpc_qp.solution import Solution, SolveStatus, Stage
 from mpc_acc.controllers.mpc_qp.warm import SolutionMemory
@@ -45,6 +46,16 @@ BoolArray = npt.NDArray[np.bool_]
 Pivots = npt.NDArray[np.int32]
 
 _FACTORS_KEPT = 4  # gbtrf factorisations kept (the most recent systems)
+
+CONFLICT = 1e8
+"""A multiplier beyond this (``1e-4 / REGULARISATION``) means the active rows cannot all
+hold: the regularised system then holds them to a compromise and sets the multipliers to
+the conflict over eps (1e10-1e12). When a soft row is among them with its slack held at
+zero (a violated soft row entered as a hard one while the other rows already fix the plan),
+freeing that slack resolves it. Other conflicts (e.g. an update that adds acceleration rows
+contradicting active jerk rows behind a leader braking harder than a_min) the updates
+rarely recover from (10 of 170 such steps on us06, leader_brake at 4, 5 and 8 m/s^2,
+cut_in and udds), so the step is left to the next path at once."""
 
 MIN_TRIES = 2
 """Candidates this path tries at least, whatever the banded path used of the budget."""
@@ -135,6 +146,16 @@ class BandedSoftPath:
         # The one-stage shift of the warm start on the candidate rows (contiguous, last in the QP).
         self._shift = L.perm_y[lay.cand_rows] - lay.cand_rows[0]
         self._slack_idx = np.flatnonzero(lay.cand_rows >= L.r_slack)
+        # Each soft row and the bound of its slack (both as positions in cand_rows).
+        cand_of_row = np.full(L.m, -1, dtype=np.intp)
+        cand_of_row[lay.cand_rows] = np.arange(self._nc)
+        fix_of_var = np.full(L.n, -1, dtype=np.intp)
+        fix_of_var[lay.fix_var] = lay.fix_rows
+        Ar = L.A.tocsr()
+        soft_rows = np.arange(L.kind_rows(RowKind.SOFT).start, L.kind_rows(RowKind.SOFT).stop)
+        cols = [Ar.indices[Ar.indptr[r]:Ar.indptr[r + 1]] for r in soft_rows]
+        self._soft_idx = cand_of_row[soft_rows]
+        self._slack_of_soft = cand_of_row[np.array([fix_of_var[c[c >= L.isg][0]] for c in cols], dtype=np.intp)]
         n_p, n_a = lay.p_src.size, lay.n_a
         mult_of_row = np.full(L.m, -1, dtype=np.intp)
         mult_of_row[lay.bound_rows] = np.arange(lay.bound_rows.size)
@@ -215,12 +236,14 @@ class BandedSoftPath:
         (the stage where a bound starts or stops binding moves by one a step). A
         step the banded path gave up on bound rows alone is left unless that shift
         makes the guess another one than the banded path's. The candidates are
-        what the banded path left of ``1 + banded_iter``, at least :data:`MIN_TRIES`.
+        what the banded path left of ``1 + banded_iter``, at least :data:`MIN_TRIES`
+        (or ``1 + banded_iter`` if fewer).
         """
         mem = self._memory
         banded = self._banded
         tried = banded.tried if banded is not None else 0
-        budget = max(MIN_TRIES, 1 + self._max_updates - tried)
+        most = 1 + self._max_updates
+        budget = max(min(MIN_TRIES, most), most - tried)
         dt = step.dt
         shift = mem.uniform and step.h == dt and abs(step.t0 - mem.t0 - dt) < 1e-6 * dt
         if mem.soft_active is not None:
@@ -293,6 +316,17 @@ class BandedSoftPath:
             lam[mi] = sol[lay.bound_pos]
             lam[fi] = np.where(fixed, (-q_fix - g) / fac.coef, 0.0)
             below, above = row_violations(step.matvec_A(x), lb, ub)
+            if not float(np.abs(lam).max()) <= CONFLICT:
+                # Rows that cannot all hold. A soft row held hard (its slack at zero) that the
+                # other rows contradict is resolved by freeing its slack; any other conflict
+                # ends the step (see CONFLICT).
+                held = self._slack_of_soft[(lower | upper)[self._soft_idx]]
+                held = held[lower[held] & (np.abs(lam[held]) > CONFLICT)]
+                if held.size == 0:
+                    break
+                lower = lower.copy()
+                lower[held] = False
+                continue
             wrong = wrong_signs(lam, lower, upper)
             if feasible(below, above, tol) and not wrong.any():
                 y = np.zeros(self._m)

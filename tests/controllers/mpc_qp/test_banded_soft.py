@@ -1,0 +1,328 @@
+"""The banded exact path with soft rows (controllers/mpc_qp/paths/banded_soft.py, banded_layout.py).
+
+Oracles: the KKT conditions of the QP rebuilt independently for the same observation
+(dense P and A of a controller without the path, as test_parametric does), an
+interior-point solver (clarabel through qpsolvers, tight tolerances) on that QP, and
+the runs with the path switched off.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import replace
+
+import numpy as np
+import pytest
+import qpsolvers
+import scipy.sparse as sp
+
+from mpc_acc.catalog import shipped_path
+from mpc_acc.closedloop.scenario import load_scenario
+from mpc_acc.closedloop.simulation import simulate
+from mpc_acc.controllers.base import ControllerConfig, Observation
+from mpc_acc.controllers.mpc_qp.banded_layout import banded_layout
+from mpc_acc.controllers.mpc_qp.controller import MpcQpController
+from mpc_acc.controllers.mpc_qp.layout import QpLayout, RowKind
+from mpc_acc.controllers.mpc_qp.options import MpcQpOptions
+from mpc_acc.controllers.mpc_qp.paths import banded_soft
+from mpc_acc.controllers.mpc_qp.paths.banded_soft import BandedSoftPath
+from mpc_acc.controllers.mpc_qp.solution import SolveStatus
+from mpc_acc.controllers.mpc_qp.warm import SolutionMemory
+from mpc_acc.limits import PROFILES
+
+SOFT = SolveStatus.BANDED_SOFT
+
+# Closed-loop starts (x, v, a, x_leader, v_leader, a_leader) where soft rows bind: too
+# close behind a leader braking at 4 and 5 m/s^2 (a_min is -3), and faster than v_set
+# (30 m/s) without a leader in range.
+CASES = {
+    "brake4": (0.0, 20.0, 0.0, 22.0, 20.0, -4.0),
+    "brake5": (0.0, 20.0, 0.0, 30.0, 20.0, -5.0),
+    "fast": (0.0, 34.0, 0.0, 1e4, 30.0, 0.0),
+}
+
+
+def _cfg(**kw) -> ControllerConfig:
+    return ControllerConfig(limits=PROFILES["jis-d0801"], detection_range=150.0, horizon=50, **kw)
+
+
+def _advance(x: float, v: float, a: float, j: float, dt: float) -> tuple[float, float, float]:
+    """Triple-integrator step, held at standstill (the follower and the leader never reverse)."""
+    vn = v + a * dt + 0.5 * j * dt * dt
+    if vn < 0.0:
+        return x, 0.0, 0.0
+    return x + v * dt + 0.5 * a * dt * dt + j * dt**3 / 6.0, vn, a + j * dt
+
+
+def _soft_steps(case: str, steps: int = 60, options: dict | None = None):
+    """Run a closed loop; return the controller and, per soft-path answer, (obs, t_rem, z, y)."""
+    x, v, a, xl, vl, al = CASES[case]
+    ctrl = MpcQpController(_cfg(options=options or {}))
+    path = ctrl.paths["banded_soft"]
+    found = []
+    solve = path.try_solve
+
+    def recording(step):
+        sol = solve(step)
+        if sol is not None:
+            obs = Observation(step.t0, step.v0, step.a0, step.gap0 if step.leader else math.inf, step.v_l, step.a_l)
+            found.append((obs, step.t_rem, sol.z.copy(), ctrl.last_dual.copy()))
+        return sol
+
+    path.try_solve = recording
+    dt = 0.1
+    ctrl.reset(Observation(0.0, v, a, xl - x, vl, al))
+    for i in range(steps):
+        cmd = ctrl.step(Observation(i * dt, v, a, xl - x, vl, al if vl > 0.0 else 0.0))
+        x, v, a = _advance(x, v, a, cmd.jerk, dt)
+        xl, vl, _ = _advance(xl, vl, al if vl > 0.0 else 0.0, 0.0, dt)
+    return ctrl, found
+
+
+def _reference_qp(obs: Observation, t_rem: float):
+    """The QP of ``obs`` built by a controller without the soft path (OSQP answers it)."""
+    ref = MpcQpController(_cfg(options={"banded_soft": 0}))
+    plan = ref.plan(obs, t_rem=t_rem)
+    assert plan.ok and plan.status != SOFT
+    return ref.data
+
+
+def _kkt_violation(qp, z, y):
+    """(primal, stationarity, sign) violations of the QP's KKT conditions at (z, y), OSQP's convention."""
+    P, A, lb, ub = qp.P, qp.A, qp.lower, qp.upper
+    Az = A @ z
+    primal = max(float(np.max(lb - Az)), float(np.max(Az - ub)))
+    stat = float(np.max(np.abs(P @ (z - qp.z_ref) + qp.q + A.T @ y)))
+    at_up, at_lo = np.abs(Az - ub) <= 1e-7, np.abs(Az - lb) <= 1e-7
+    sign = float(max(np.max(np.where(at_up, 0.0, np.maximum(y, 0.0))),
+                     np.max(np.where(at_lo, 0.0, np.maximum(-y, 0.0)))))
+    return primal, stat, sign
+
+
+def _clarabel(qp) -> np.ndarray:
+    """The QP solved by clarabel through qpsolvers, tight tolerances (absolute coordinates)."""
+    P, A, lb, ub = qp.P, sp.csr_matrix(qp.A), qp.lower, qp.upper
+    eq = lb == ub
+    lo = ~eq & np.isfinite(lb)
+    up = ~eq & np.isfinite(ub)
+    G = sp.vstack([A[np.flatnonzero(up)], -A[np.flatnonzero(lo)]], format="csc")
+    h = np.concatenate([ub[up], -lb[lo]])
+    z = qpsolvers.solve_qp(P, qp.q - P @ qp.z_ref, G, h, sp.csc_matrix(A[np.flatnonzero(eq)]), lb[eq],
+                           solver="clarabel", tol_gap_abs=1e-12, tol_gap_rel=1e-12, tol_feas=1e-12,
+                           tol_ktratio=1e-10, max_iter=500)
+    assert z is not None
+    return np.asarray(z)
+
+
+def test_soft_layout_holds_every_row_and_slack():
+    # The slacks are unknowns and every inequality row a candidate; the bandwidth is the
+    # interior-point method's (kl = ku = 6) at any N, and the systems without the slacks
+    # (the banded and parametric paths') are as before.
+    for N in (3, 50):
+        lay = QpLayout(N, 1.05)
+        soft = banded_layout(lay, True, soft=True)
+        assert (soft.kl, soft.ku) == (6, 6) and soft.M == 11 * N + 6
+        np.testing.assert_array_equal(soft.variables, np.arange(lay.n))
+        first = lay.kind_rows(RowKind.BOUND).start
+        np.testing.assert_array_equal(soft.cand_rows, np.arange(first, lay.m))
+        soft_rows = np.arange(lay.kind_rows(RowKind.SOFT).start, lay.kind_rows(RowKind.SOFT).stop)
+        np.testing.assert_array_equal(soft.bound_rows, soft_rows)  # the rows with a multiplier unknown
+        np.testing.assert_array_equal(np.sort(np.concatenate([soft.fix_rows, soft_rows])), soft.cand_rows)
+        assert np.unique(soft.fix_var).size == soft.fix_var.size  # one fixing row per variable
+        full, again = banded_layout(lay, True), banded_layout(lay, True, soft=False)
+        assert (full.kl, full.M) == (7, lay.isg + 3 * (N + 1) + lay.bound_rows.size)
+        np.testing.assert_array_equal(full.flat, again.flat)
+
+
+@pytest.mark.parametrize("case", sorted(CASES))
+def test_soft_answers_are_the_qp_optimum(case):
+    # Wherever the soft path answers in these closed loops, (z, y) must satisfy the KKT
+    # conditions of the QP rebuilt from the observation by a controller without the path,
+    # with a soft row active, and z must equal clarabel's solution of that QP.
+    # Tolerances: rows within ROW_TOL (1e-7, the certificate's), stationarity and signs to
+    # rounding of the exact solve. Clarabel (tolerances 1e-12) agrees to 1e-6 on the
+    # commanded jerk everywhere and on the plan behind the leader braking at 4 m/s^2; its
+    # own accuracy is less where the plan stops (the alternating jerks of a degenerate
+    # standstill tail, 2e-6) and in free cruise (2e-5): there its objective is never lower
+    # than the path's, and the path's KKT residuals are ~1e-12 on a system of condition
+    # ~4e7, so the difference is clarabel's.
+    ctrl, found = _soft_steps(case)
+    assert ctrl.banded_soft_hits == len(found) >= 10, (case, len(found))
+    soft_rows = ctrl.layout.kind_rows(RowKind.SOFT)
+    N, nx = ctrl.layout.N, 3 * (ctrl.layout.N + 1)
+    plan_tol = {"brake4": 1e-6, "brake5": 5e-6, "fast": 2e-5}[case]
+    for obs, t_rem, z, y in found[:: max(1, len(found) // 6)]:
+        qp = _reference_qp(obs, t_rem)
+        primal, stat, sign = _kkt_violation(qp, z, y)
+        assert primal <= 1e-7 and stat <= 1e-8 and sign <= 1e-9, (case, obs, primal, stat, sign)
+        assert np.abs(y[soft_rows]).max() > 1e-6  # a soft row is active: the banded path could not
+        zc = _clarabel(qp)
+        assert abs(z[nx] - zc[nx]) <= 1e-6, obs  # the commanded jerk
+        np.testing.assert_allclose(z[:nx + N], zc[:nx + N], atol=plan_tol, err_msg=str(obs))
+        cost = lambda w, qp=qp: 0.5 * (w - qp.z_ref) @ (qp.P @ (w - qp.z_ref)) + qp.q @ w  # noqa: E731
+        assert cost(z) <= cost(zc) + 1e-9
+
+
+@pytest.mark.parametrize("case", sorted(CASES))
+def test_no_soft_answer_has_a_wrong_signed_multiplier(case):
+    # Every answer of the path in the closed loop, checked against the dense KKT of the QP
+    # the controller itself built for that step (no rebuilding: every step, cheaply).
+    ctrl = MpcQpController(_cfg())
+    path = ctrl.paths["banded_soft"]
+    solve = path.try_solve
+    worst = [0.0, 0.0, 0.0]
+
+    def checking(step):
+        sol = solve(step)
+        if sol is not None:
+            v = _kkt_violation(step, sol.z, ctrl.last_dual)
+            worst[:] = np.maximum(worst, v)
+        return sol
+
+    path.try_solve = checking
+    x, v, a, xl, vl, al = CASES[case]
+    ctrl.reset(Observation(0.0, v, a, xl - x, vl, al))
+    for i in range(60):
+        cmd = ctrl.step(Observation(0.1 * i, v, a, xl - x, vl, al if vl > 0.0 else 0.0))
+        x, v, a = _advance(x, v, a, cmd.jerk, 0.1)
+        xl, vl, _ = _advance(xl, vl, al if vl > 0.0 else 0.0, 0.0, 0.1)
+    assert ctrl.banded_soft_hits > 0
+    assert worst[0] <= 1e-7 and worst[1] <= 1e-8 and worst[2] <= 1e-9, worst
+
+
+def _live_soft_step():
+    """A controller whose last step (its ``data``) the soft path answered, with that step's active set."""
+    x, v, a, xl, vl, al = CASES["brake4"]
+    ctrl = MpcQpController(_cfg())
+    ctrl.reset(Observation(0.0, v, a, xl - x, vl, al))
+    for i in range(60):
+        cmd = ctrl.step(Observation(0.1 * i, v, a, xl - x, vl, al))
+        if ctrl.last_plan.status == SOFT and i > 5:
+            return ctrl
+        x, v, a = _advance(x, v, a, cmd.jerk, 0.1)
+        xl, vl, _ = _advance(xl, vl, al, 0.0, 0.1)
+    raise AssertionError("the soft path never answered")  # pragma: no cover
+
+
+def _fresh_path(ctrl, max_updates: int, guess):
+    """A soft path of its own on the controller's last step, starting from ``guess``."""
+    mem = SolutionMemory(ctrl.layout)
+    mem.soft_active = guess
+    return BandedSoftPath(ctrl.data, mem, max_updates), mem
+
+
+def _optimal_set(ctrl):
+    """The active set of the controller's last (soft-path) answer, read off its dual."""
+    cand = ctrl.paths["banded_soft"].layout.cand_rows
+    y = ctrl.last_dual[cand]
+    return y < 0.0, y > 0.0
+
+
+def test_refuses_when_the_guess_is_wrong_and_the_updates_run_out():
+    # The optimal set without its most binding soft row: the candidate violates it. Without
+    # updates the path must refuse (and forget the guess); with enough it reaches the
+    # optimum, the controller's plan.
+    ctrl = _live_soft_step()
+    lower, upper = _optimal_set(ctrl)
+    soft_idx = np.flatnonzero(np.isin(ctrl.paths["banded_soft"].layout.cand_rows,
+                                      np.arange(ctrl.layout.kind_rows(RowKind.SOFT).start,
+                                                ctrl.layout.kind_rows(RowKind.SOFT).stop)))
+    on = soft_idx[(lower | upper)[soft_idx]]
+    assert on.size
+    y = ctrl.last_dual[ctrl.paths["banded_soft"].layout.cand_rows]
+    drop = on[np.argmax(np.abs(y[on]))]  # the soft row that binds most
+    lo, up = lower.copy(), upper.copy()
+    lo[drop] = up[drop] = False
+    path, mem = _fresh_path(ctrl, 0, (lo, up))
+    assert path.try_solve(ctrl.data) is None
+    assert path.hits == 0 and path.factorisations == 1 and mem.soft_active is None and mem.primal is None
+    # Two updates: the row enters with its slack at zero, which the other active rows
+    # contradict (a conflict), then its slack is freed.
+    path, mem = _fresh_path(ctrl, 2, (lo, up))
+    sol = path.try_solve(ctrl.data)
+    assert sol is not None and sol.status == SOFT and path.factorisations == 3
+    np.testing.assert_allclose(sol.z[ctrl.layout.iu:ctrl.layout.isg], ctrl.last_plan.jerk, atol=1e-9)
+    assert mem.soft_active is not None
+
+
+def test_a_wrong_signed_multiplier_is_refused(monkeypatch):
+    # The optimal active set plus one more row held at its bound, among those whose
+    # candidate meets every row of the QP: only the multiplier signs tell it is not the
+    # optimum. The path must refuse it (no updates); with the sign check switched off it
+    # would answer a plan that violates the KKT sign conditions of the QP.
+    ctrl = _live_soft_step()
+    step = ctrl.data
+    lower, upper = _optimal_set(ctrl)
+    cand = ctrl.paths["banded_soft"].layout.cand_rows
+    lb, ub = step.lbd[cand], step.ubd[cand]
+    checked = banded_soft.wrong_signs
+    for i in np.flatnonzero(~(lower | upper)):
+        for side, bound in (("lower", lb[i]), ("upper", ub[i])):
+            if not math.isfinite(bound):
+                continue
+            lo, up = lower.copy(), upper.copy()
+            (lo if side == "lower" else up)[i] = True
+            monkeypatch.setattr(banded_soft, "wrong_signs", lambda lam, lo_, up_: np.zeros(lam.size, dtype=bool))
+            unguarded, umem = _fresh_path(ctrl, 0, (lo, up))
+            sol = unguarded.try_solve(step)
+            monkeypatch.setattr(banded_soft, "wrong_signs", checked)
+            if sol is None:
+                continue  # a violated row refuses this one, not its sign
+            _, _, sign = _kkt_violation(step, sol.z, umem.dual)
+            if sign <= 1e-9:
+                continue  # the extra row is optimal too (a zero multiplier)
+            guarded, gmem = _fresh_path(ctrl, 0, (lo, up))
+            assert guarded.try_solve(step) is None and gmem.soft_active is None
+            return
+    raise AssertionError("no candidate refused for its multiplier sign alone")  # pragma: no cover
+
+
+def test_factorisations_per_step_are_bounded():
+    # leader_brake behind a leader braking at 5 m/s^2: however the steps go, the banded
+    # and the soft paths together try at most 1 + banded_iter candidates, or the banded
+    # path's plus MIN_TRIES when it used them all; each candidate is one factorisation.
+    sc = load_scenario(shipped_path("leader_brake"), ["leader.decel=5"])
+    ctrl = MpcQpController(sc.config)
+    soft, banded = ctrl.paths["banded_soft"], ctrl.paths["banded"]
+    most = 1 + ctrl.options.banded_iter
+    solve = soft.try_solve
+    seen = []
+
+    def counting(step):
+        before = soft.factorisations
+        sol = solve(step)
+        seen.append((banded.tried, soft.factorisations - before))
+        return sol
+
+    soft.try_solve = counting
+    simulate(sc, ctrl)
+    assert ctrl.banded_soft_hits > 10 and seen
+    for tried, made in seen:
+        assert made <= max(most - tried, banded_soft.MIN_TRIES), (tried, made)
+
+
+@pytest.mark.parametrize("scenario", ["stop_and_go", "leader_brake"])
+def test_runs_without_soft_answers_are_unchanged(scenario):
+    # With the path off the runs are today's; where it never answers (stop_and_go) the
+    # run is bit-identical with it on, and on leader_brake it answers the steps OSQP did.
+    sc = load_scenario(shipped_path(scenario), ["simulation.duration=30"])
+    runs = {}
+    for on in (1, 0):
+        cfg = replace(sc.config, options={**sc.config.options, "banded_soft": on})
+        ctrl = MpcQpController(cfg)
+        runs[on] = (simulate(replace(sc, config=cfg), ctrl), ctrl)
+    assert "banded_soft" not in runs[0][1].paths and runs[0][1].banded_soft_hits == 0
+    if scenario == "stop_and_go":
+        assert runs[1][1].banded_soft_hits == 0
+        np.testing.assert_array_equal(runs[1][0].jerk_cmd, runs[0][0].jerk_cmd)
+    else:
+        assert runs[1][1].banded_soft_hits > 0
+        np.testing.assert_allclose(runs[1][0].gap, runs[0][0].gap, atol=1e-3)
+
+
+def test_options_and_status():
+    o = MpcQpOptions()
+    assert o.banded_soft is True and o.kkt_cache is False
+    assert SOFT == "solved (banded KKT, soft rows)"
+    assert "banded_soft" not in MpcQpController(_cfg(options={"banded": 0})).paths  # needs the banded path
+    assert list(MpcQpController(_cfg()).paths) == ["parametric", "closed_form", "banded", "banded_soft", "osqp"]
