@@ -40,6 +40,8 @@ CASES = {
     "brake5": (0.0, 20.0, 0.0, 30.0, 20.0, -5.0),
     "fast": (0.0, 34.0, 0.0, 1e4, 30.0, 0.0),
 }
+STEPS = {"brake4": 60, "brake5": 40, "fast": 60}
+"""Closed-loop steps of each case (brake5 ends at standstill, whose steps OSQP takes ~0.1 s each)."""
 
 
 def _cfg(**kw) -> ControllerConfig:
@@ -54,10 +56,11 @@ def _advance(x: float, v: float, a: float, j: float, dt: float) -> tuple[float, 
     return x + v * dt + 0.5 * a * dt * dt + j * dt**3 / 6.0, vn, a + j * dt
 
 
-def _soft_steps(case: str, steps: int = 60, options: dict | None = None):
+def _soft_steps(case: str):
     """Run a closed loop; return the controller and, per soft-path answer, (obs, t_rem, z, y)."""
     x, v, a, xl, vl, al = CASES[case]
-    ctrl = MpcQpController(_cfg(options=options or {}))
+    steps = STEPS[case]
+    ctrl = MpcQpController(_cfg())
     path = ctrl.paths["banded_soft"]
     found = []
     solve = path.try_solve
@@ -182,7 +185,7 @@ def test_no_soft_answer_has_a_wrong_signed_multiplier(case):
     path.try_solve = checking
     x, v, a, xl, vl, al = CASES[case]
     ctrl.reset(Observation(0.0, v, a, xl - x, vl, al))
-    for i in range(60):
+    for i in range(STEPS[case]):
         cmd = ctrl.step(Observation(0.1 * i, v, a, xl - x, vl, al if vl > 0.0 else 0.0))
         x, v, a = _advance(x, v, a, cmd.jerk, 0.1)
         xl, vl, _ = _advance(xl, vl, al if vl > 0.0 else 0.0, 0.0, 0.1)

@@ -315,7 +315,6 @@ class BandedSoftPath:
             lam = np.zeros(self._nc)
             lam[mi] = sol[lay.bound_pos]
             lam[fi] = np.where(fixed, (-q_fix - g) / fac.coef, 0.0)
-            below, above = row_violations(step.matvec_A(x), lb, ub)
             if not float(np.abs(lam).max()) <= CONFLICT:
                 # Rows that cannot all hold. A soft row held hard (its slack at zero) that the
                 # other rows contradict is resolved by freeing its slack; any other conflict
@@ -327,6 +326,7 @@ class BandedSoftPath:
                 lower = lower.copy()
                 lower[held] = False
                 continue
+            below, above = row_violations(step.matvec_A(x), lb, ub)
             wrong = wrong_signs(lam, lower, upper)
             if feasible(below, above, tol) and not wrong.any():
                 y = np.zeros(self._m)
