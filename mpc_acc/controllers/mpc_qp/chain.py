@@ -2,7 +2,8 @@
 
 For the OSQP backend the chain is parametric, closed form, banded, banded with
 soft rows, cached KKT, OSQP (each one only when its option is on); for a
-qpsolvers backend it is that backend alone. The first path that answers wins; a banded answer also teaches the
+qpsolvers backend it is that backend alone. The first path that answers wins; a
+banded answer (or a soft banded one whose set holds no soft row) also teaches the
 parametric path its map.
 """
 
@@ -17,6 +18,7 @@ from mpc_acc.controllers.mpc_qp.solution import Solution, SolvePath, SolveStatus
 __all__ = ["SolveChain"]
 
 _BANDED = SolveStatus.BANDED
+_BANDED_SOFT = SolveStatus.BANDED_SOFT
 
 
 class SolveChain:
@@ -41,7 +43,7 @@ class SolveChain:
                 step.advance(path.stage)
             sol = path.try_solve(step)
             if sol is not None:
-                if self.parametric is not None and sol.status is _BANDED:
-                    self.parametric.learn(step)
+                if self.parametric is not None and (sol.status is _BANDED or sol.status is _BANDED_SOFT):
+                    self.parametric.learn(step)  # a set with soft rows leaves memory.active None: no map
                 return sol
         raise AssertionError("the last solve path always answers")  # pragma: no cover

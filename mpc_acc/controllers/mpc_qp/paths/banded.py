@@ -140,6 +140,8 @@ class BandedPath:
         nb = self._nb
         self.left = None
         self.tried = 0
+        if mem.soft_active is not None:
+            return None  # the soft banded path found the last solution: it continues from its set
         if mem.active is not None:  # the last solution came from here: its active set
             lower, upper = mem.active
         else:

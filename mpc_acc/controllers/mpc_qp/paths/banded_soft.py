@@ -146,6 +146,9 @@ class BandedSoftPath:
         # The one-stage shift of the warm start on the candidate rows (contiguous, last in the QP).
         self._shift = L.perm_y[lay.cand_rows] - lay.cand_rows[0]
         self._slack_idx = np.flatnonzero(lay.cand_rows >= L.r_slack)
+        self._nb = L.bound_rows.size  # the bound rows come first among the candidates
+        # The soft and slack rows of the banded path's sets: soft rows inactive, slacks at zero.
+        self._plain = lay.cand_rows[self._nb:] >= L.r_slack
         # Each soft row and the bound of its slack (both as positions in cand_rows).
         cand_of_row = np.full(L.m, -1, dtype=np.intp)
         cand_of_row[lay.cand_rows] = np.arange(self._nc)
@@ -335,8 +338,13 @@ class BandedSoftPath:
                 self.hits += 1
                 z = x + step.z_ref
                 mem.record(z, y, step.t0, step.uniform)
-                # The banded path reads the dual (its guess) when this path's set holds soft rows.
-                mem.active = None
+                # This path continues from its set (advanced by a stage: the stage where a
+                # bound starts binding moves by one a step, which the banded path's unshifted
+                # guess misses). A set without soft rows and with the slacks at zero is one of
+                # the banded system's too: the parametric path may learn its map from it.
+                nb = self._nb
+                plain = bool((lower[nb:] == self._plain).all() and not upper[nb:].any())
+                mem.active = (lower[:nb], upper[:nb]) if plain else None
                 mem.soft_active = (lower, upper)
                 mem.stable = (key, Px)
                 return Solution(SolveStatus.BANDED_SOFT, True, z, None, None, 0, time.perf_counter() - t0)
