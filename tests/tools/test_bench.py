@@ -198,7 +198,7 @@ def test_solve_path_names_are_the_status_enum():
     from mpc_acc.tools.bench.paths import PATHS
 
     S = SolveStatus
-    assert PATHS == (S.CLOSED_FORM, S.PARAMETRIC, S.BANDED, S.CACHED_KKT, S.OSQP)
+    assert PATHS == (S.CLOSED_FORM, S.PARAMETRIC, S.BANDED, S.BANDED_SOFT, S.CACHED_KKT, S.OSQP)
 
 
 def test_step_time_stats_counts_exactly_the_steps_over_the_budget():

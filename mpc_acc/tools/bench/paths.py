@@ -12,7 +12,8 @@ PATH_SCENARIOS = ("closed_loop_approach.toml", "leader_brake.toml", "stop_and_go
                   "cut_in.toml", "udds.toml", "us06.toml", "real_trip.toml")
 """The shipped closed-loop scenarios of the solve-path report."""
 
-PATHS = ("solved (closed form)", "solved (parametric KKT)", "solved (banded KKT)", "solved (cached KKT)", "solved")
+PATHS = ("solved (closed form)", "solved (parametric KKT)", "solved (banded KKT)", "solved (banded KKT, soft rows)",
+         "solved (cached KKT)", "solved")
 """mpc-qp's solve paths, fastest first: the values of
 :class:`~mpc_acc.controllers.mpc_qp.SolveStatus` (``"solved"``: OSQP), spelt out so that
 building the CLI's parser does not import mpc-qp (a test checks they are the enum's)."""

@@ -99,9 +99,9 @@ def _reference_table(rows: list[Row]) -> list[str]:
 
 def _paths_table(paths: list[Row]) -> list[str]:
     lines = ["### mpc-qp solve paths on the shipped scenarios (defaults, shield on)", "",
-             "| scenario | steps | closed form | parametric KKT | banded KKT | cached KKT | OSQP | other "
-             "| median step [ms] |",
-             "|---|---:|---:|---:|---:|---:|---:|---:|---:|"]
+             "| scenario | steps | closed form | parametric KKT | banded KKT | banded, soft rows | cached KKT "
+             "| OSQP | other | median step [ms] |",
+             "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|"]
     for r in paths:
         counts: dict[str, int] = dict(r["counts"])
         by_path = [counts.pop(k, 0) for k in PATHS]

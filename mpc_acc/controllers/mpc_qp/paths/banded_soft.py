@@ -9,16 +9,22 @@ unknowns (:class:`~mpc_acc.controllers.mpc_qp.banded_layout.SoftBandedLayout`):
 still banded (kl = ku = 6), factorised by LAPACK's gbtrf in time linear in N
 and kept while the grid, P and the active set stay the same.
 
-The guess is this path's own last active set when it found the last solution,
-else the active set of the last dual (:func:`~mpc_acc.controllers.mpc_qp.certificate.active_from_dual`).
-A candidate is accepted only if every row of the QP is within
+The guess is this path's own last active set when it found the last solution
+(the banded path then leaves the step to it), else the banded path's last
+candidate updated with the soft rows when one of them made that path leave the
+step, else the active set of the last dual
+(:func:`~mpc_acc.controllers.mpc_qp.certificate.active_from_dual`); advanced by
+one stage when one step has passed on a uniform grid, as the warm start is. A
+candidate is accepted only if every row of the QP is within
 :data:`~mpc_acc.controllers.mpc_qp.certificate.ROW_TOL` and every active row's
 multiplier has the optimal sign: stationarity, the active rows and the zero
 multipliers of the inactive ones hold by construction, so it then satisfies the
-KKT conditions of the convex QP, i.e. it is its solution. Otherwise up to
-``banded_iter`` primal-dual active-set updates follow (violated rows enter,
-wrong-signed ones leave), each one factorisation at most: a step costs at most
-``1 + banded_iter`` factorisations here.
+KKT conditions of the convex QP, i.e. it is its solution (the active rows held
+to ``eps |y|``, see :data:`REGULARISATION`). Otherwise primal-dual active-set
+updates follow (violated rows enter, wrong-signed ones leave) within the budget
+the banded path left of ``1 + banded_iter`` candidates, one factorisation each
+at most (at least :data:`MIN_TRIES`); a conflicting set (:data:`CONFLICT`) ends
+the step at once.
 """
 
 from __future__ import annotations
@@ -54,8 +60,9 @@ the conflict over eps (1e10-1e12). When a soft row is among them with its slack 
 zero (a violated soft row entered as a hard one while the other rows already fix the plan),
 freeing that slack resolves it. Other conflicts (e.g. an update that adds acceleration rows
 contradicting active jerk rows behind a leader braking harder than a_min) the updates
-rarely recover from (10 of 170 such steps on us06, leader_brake at 4, 5 and 8 m/s^2,
-cut_in and udds), so the step is left to the next path at once."""
+rarely recover from (measured with the updates left to go on: 10 of 170 such steps on
+us06, leader_brake at 4, 5 and 8 m/s^2, cut_in and udds), so the step is left to the
+next path at once."""
 
 MIN_TRIES = 2
 """Candidates this path tries at least, whatever the banded path used of the budget."""
