@@ -38,7 +38,14 @@ import numpy.typing as npt
 from scipy.linalg.lapack import dgbtrf, dgbtrs
 
 from mpc_acc.controllers.mpc_qp.banded_layout import banded_layout
-from mpc_acc.controllers.mpc_qp.certificate import ROW_TOL, active_from_dual, feasible, row_violations, wrong_signs
+from mpc_acc.controllers.mpc_qp.certificate import (
+    ROW_TOL,
+    active_from_dual,
+    feasible,
+    row_violations,
+    soft_inactive,
+    wrong_signs,
+)
 from mpc_acc.controllers.mpc_qp.data import StepData
 from mpc_acc.controllers.mpc_qp.layout import RowKind
 from mpc_acc.controllers.mpc_qp.paths.banded import BandedPath
@@ -154,8 +161,7 @@ class BandedSoftPath:
         self._shift = L.perm_y[lay.cand_rows] - lay.cand_rows[0]
         self._slack_idx = np.flatnonzero(lay.cand_rows >= L.r_slack)
         self._nb = L.bound_rows.size  # the bound rows come first among the candidates
-        # The soft and slack rows of the banded path's sets: soft rows inactive, slacks at zero.
-        self._plain = lay.cand_rows[self._nb:] >= L.r_slack
+        self._soft_rows = L.kind_rows(RowKind.SOFT)
         # Each soft row and the bound of its slack (both as positions in cand_rows).
         cand_of_row = np.full(L.m, -1, dtype=np.intp)
         cand_of_row[lay.cand_rows] = np.arange(self._nc)
@@ -235,8 +241,9 @@ class BandedSoftPath:
         cache.append((key, Px, tag, fac))
         return fac
 
-    def _guess(self, step: StepData, lb_c: FloatArray, ub_c: FloatArray) -> tuple[BoolArray, BoolArray, int] | None:
-        """The starting active set and the candidates to try, or None to leave the step.
+    def _guess(self, step: StepData, lb_c: FloatArray,
+               ub_c: FloatArray) -> tuple[list[tuple[BoolArray, BoolArray]], int] | None:
+        """The starting active sets (tried in order before any update) and the candidates to try, or None.
 
         In this order: this path's own last set, when it found the last solution;
         the banded path's last candidate updated, when a soft row made that path
@@ -277,10 +284,20 @@ class BandedSoftPath:
                 return None  # the banded path's own guess and updates, which it gave up on
             else:
                 lower, upper = active_from_dual(y[self._cand])
+        guesses = [(lower, upper)]
         if shift:
-            lower, upper = lower[self._shift], upper[self._shift]
+            if mem.soft_active is not None and mem.active is not None:
+                # Its own set without a binding soft row: the unshifted one first. A degenerate
+                # standstill (every other v >= 0 row active, the pattern drifting with a
+                # shift) then keeps its set from step to step, as the banded path does, so
+                # that the parametric path learns its map; a moving front takes the shifted
+                # set second.
+                guesses.append((lower[self._shift], upper[self._shift]))
+            else:
+                guesses = [(lower[self._shift], upper[self._shift])]
         # A bound at infinity is never active (a guess from a dual of other bounds).
-        return lower & np.isfinite(lb_c), upper & np.isfinite(ub_c), budget
+        fin_l, fin_u = np.isfinite(lb_c), np.isfinite(ub_c)
+        return [(lo & fin_l, up & fin_u) for lo, up in guesses], budget
 
     def try_solve(self, step: StepData) -> Solution | None:
         """The step's optimum from the banded system of its active set, or None.
@@ -299,7 +316,8 @@ class BandedSoftPath:
         if guess is None:
             mem.soft_active = None
             return None
-        lower, upper, budget = guess
+        guesses, budget = guess
+        lower, upper = guesses.pop(0)
         tol = ROW_TOL
         base = np.zeros(lay.M)
         base[lay.var_pos] = -q
@@ -347,14 +365,17 @@ class BandedSoftPath:
                 mem.record(z, y, step.t0, step.uniform)
                 # This path continues from its set (advanced by a stage: the stage where a
                 # bound starts binding moves by one a step, which the banded path's unshifted
-                # guess misses). A set without soft rows and with the slacks at zero is one of
-                # the banded system's too: the parametric path may learn its map from it.
+                # guess misses). Without a binding soft row (none whose multiplier exceeds
+                # ACTIVE_TOL, so the slacks are at zero) the answer is the banded system's
+                # too: the parametric path may learn its map from it.
                 nb = self._nb
-                plain = bool((lower[nb:] == self._plain).all() and not upper[nb:].any())
-                mem.active = (lower[:nb], upper[:nb]) if plain else None
+                mem.active = (lower[:nb], upper[:nb]) if soft_inactive(y[self._soft_rows]) else None
                 mem.soft_active = (lower, upper)
                 mem.stable = (key, Px)
                 return Solution(SolveStatus.BANDED_SOFT, True, z, None, None, 0, time.perf_counter() - t0)
+            if guesses:
+                lower, upper = guesses.pop(0)
+                continue
             new_lower = (lower & ~wrong) | (below[cand] > tol)
             new_upper = (upper & ~wrong) | (above[cand] > tol)
             if np.array_equal(new_lower, lower) and np.array_equal(new_upper, upper):
