@@ -71,7 +71,8 @@ QP_PATHS = {
 def _qp_plan(opts: dict):
     opts = dict(opts)
     solver = opts.pop("solver", "osqp")
-    ctrl = MpcQpController(controller_config(PAPER_UNLIMITED, solver=solver, options=opts))
+    # No time budget: a loaded test machine must not turn the plan into a deadline miss.
+    ctrl = MpcQpController(controller_config(PAPER_UNLIMITED, solver=solver, options={"step_budget": 0.0, **opts}))
     obs = observation(PAPER_UNLIMITED)
     ctrl.reset(obs)
     cmd = ctrl.step(obs)

@@ -29,8 +29,11 @@ def runs() -> list[tuple[str, str, str, tuple[str, ...]]]:
             out.append((f"{scn}/{ctrl}", scn, ctrl, ()))
         # the cached-KKT path answers at a coarse step
         out.append((f"{scn}/mpc-qp/dt0.2", scn, "mpc-qp", ("simulation.dt=0.2",)))
-    # a qpsolvers backend
+    # a qpsolvers backend, and OSQP as the last resort (the default is the interior point)
     out.append(("leader_brake/mpc-qp/clarabel", "leader_brake", "mpc-qp", ("controller.solver=clarabel",)))
+    out.append(("leader_brake/mpc-qp/osqp", "leader_brake", "mpc-qp", ("controller.solver=osqp",)))
+    # outside the envelope: the soft rows and the interior point answer
+    out.append(("leader_brake/mpc-qp/decel5", "leader_brake", "mpc-qp", ("leader.decel=5",)))
     return out
 
 
@@ -47,6 +50,10 @@ def run_all(duration: float | None = None,
         "osqp": getattr(osqp, "__version__", "?"), "casadi": getattr(casadi, "__version__", "?")}}
     for key, scn, ctrl, overrides in runs():
         extra = list(overrides)
+        if ctrl == "mpc-qp" and not any(o.startswith("controller.solver=") for o in overrides):
+            # No time budget: a deadline miss depends on the machine's load, and the harness
+            # compares behaviour bit for bit.
+            extra.append("controller.options.step_budget=0")
         if duration is not None:
             extra.append(f"simulation.duration={duration}")
         res = simulate(load_scenario(shipped_path(scn), extra), ctrl)

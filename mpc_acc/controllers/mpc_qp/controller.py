@@ -78,8 +78,9 @@ Solve order
     Every answer is the QP's optimum, whichever path gives it
     (:mod:`~mpc_acc.controllers.mpc_qp.paths`, :mod:`~mpc_acc.controllers.mpc_qp.chain`):
     the parametric form of a recurring banded solve, the closed form of the
-    approach, the banded exact solve of the guessed active set, (the cached
-    general KKT factorisation, off by default,) else the last resort: the banded
+    approach, the banded exact solve of the guessed active set (of the bound
+    rows, then of every row with the slacks), (the cached general KKT
+    factorisation, off by default,) else the last resort: the banded
     interior point (``solver = "ipm"``, the default; tolerance 1e-9) or OSQP
     (``solver = "osqp"``; polished, re-solved tighter when polishing fails). The
     direct paths are exact to rounding and accept a candidate
@@ -112,6 +113,7 @@ from mpc_acc.controllers.mpc_qp.options import MpcQpOptions
 from mpc_acc.controllers.mpc_qp.parametric import ParametricMap
 from mpc_acc.controllers.mpc_qp.paths import (
     BandedPath,
+    BandedSoftPath,
     CachedKktPath,
     ClosedFormPath,
     IpmPath,
@@ -202,7 +204,7 @@ class MpcQpController(Controller):
         Steps whose command came from a fallback.
     paths : dict of str to SolvePath
         The solve paths in the chain, in order (``"parametric"``, ``"closed_form"``,
-        ``"banded"``, ``"cached_kkt"``, ``"osqp"``, or ``"qpsolvers"``).
+        ``"banded"``, ``"banded_soft"``, ``"cached_kkt"``, ``"osqp"``, or ``"qpsolvers"``).
     """
 
     name = "mpc-qp"
@@ -241,6 +243,8 @@ class MpcQpController(Controller):
                 self.paths["closed_form"] = ClosedFormPath(self._data, self._memory)
             if o.banded:
                 self.paths["banded"] = banded
+                if o.banded_soft:
+                    self.paths["banded_soft"] = BandedSoftPath(self._data, self._memory, o.banded_iter, banded)
             kkt = CachedKktPath(self._data, self._memory) if o.kkt_cache else None
             if kkt is not None:
                 self.paths["cached_kkt"] = kkt
@@ -300,6 +304,11 @@ class MpcQpController(Controller):
         """Active lower and upper bound rows of the last solution, when a direct path found it."""
         return self._memory.active
 
+    @property
+    def last_dual(self) -> np.ndarray | None:
+        """The dual of the last solution (OSQP's convention, ``P x + q + A'y = 0``), None before the first."""
+        return self._memory.dual
+
     def _hits(self, name: str) -> int:
         path = self.paths.get(name)
         return path.hits if path is not None else 0
@@ -318,6 +327,11 @@ class MpcQpController(Controller):
     def banded_hits(self) -> int:
         """Solves answered by the banded KKT solve."""
         return self._hits("banded")
+
+    @property
+    def banded_soft_hits(self) -> int:
+        """Solves answered by the banded KKT solve with soft rows."""
+        return self._hits("banded_soft")
 
     @property
     def kkt_hits(self) -> int:

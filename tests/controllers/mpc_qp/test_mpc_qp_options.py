@@ -9,7 +9,7 @@ import pytest
 
 from mpc_acc.controllers import ControllerConfig, Observation, make_controller
 from mpc_acc.controllers.mpc_qp import MpcQpController, MpcQpOptions
-from mpc_acc.controllers.mpc_qp.options import OsqpSettings, Planning, SolvePaths, Weights
+from mpc_acc.controllers.mpc_qp.options import OsqpSettings, Planning, RealTime, SolvePaths, Weights
 from mpc_acc.errors import ParameterError
 from mpc_acc.limits import PROFILES
 
@@ -21,10 +21,10 @@ OLD_KEYS = {
     "sigma", "alpha", "adaptive_rho", "adaptive_rho_interval", "check_termination", "polish_refine_iter",
     "kkt_cache", "banded", "banded_iter", "fast_path", "parametric", "regulate_inside",
 }
-# Added since: the step's time budget and the interior point's cap (issue 12).
-NEW_KEYS = {"step_budget", "ipm_max_iter"}
+# Added since: the soft banded path (issue 12), the step's time budget and the interior point's cap.
+NEW_KEYS = {"banded_soft", "step_budget", "ipm_max_iter"}
 BOOLS = {"polish", "uniform_stages", "adaptive_rho", "kkt_cache", "banded", "fast_path", "parametric",
-         "regulate_inside"}
+         "regulate_inside", "banded_soft"}
 INTS = {"hold_steps", "osqp_scaling", "max_iter", "adaptive_rho_interval", "check_termination",
         "polish_refine_iter", "banded_iter", "ipm_max_iter"}
 
@@ -48,9 +48,9 @@ def test_every_option_is_documented():
 
 
 def test_groups_partition_the_options():
-    groups = (Weights, Planning, SolvePaths, OsqpSettings)
+    groups = (Weights, Planning, SolvePaths, RealTime, OsqpSettings)
     names = [f.name for g in groups for f in dataclasses.fields(g)]
-    assert sorted(names) == sorted(OLD_KEYS) and len(names) == len(set(names))
+    assert sorted(names) == sorted(OLD_KEYS | NEW_KEYS) and len(names) == len(set(names))
     o = MpcQpOptions.from_mapping({"w_u": 3.0, "eps": 1e-4, "banded": False, "hold_steps": 2}, owner="mpc-qp")
     assert o.weights.w_u == 3.0 and o.osqp.eps == 1e-4 and o.solve_paths.banded is False
     assert o.planning.hold_steps == 2 and o.weights == Weights(w_u=3.0)
