@@ -71,9 +71,12 @@ STEP_TO_BOUNDARY = 0.995
 COLD_FLOOR = 1.0
 """Least slack and multiplier of a cold start."""
 
-POLISH_MU = (1e-4, 1e-7)
-"""Mean complementarities at which the active set is handed to the exact polish (when given). At
-1e-4 the method is 4 iterations in (median; 9 to converge), measured on the QPs of WARM_FLOOR."""
+POLISH_MU = (1e-5, 1e-8)
+"""Mean complementarities at which the active set is handed to the exact polish (when given).
+Measured in closed loop (interior-point iterations, median / p90 / max, without -> with): leader_brake
+7 / 14 / 19 -> 4 / 10 / 16 (all 16 answers polished), us06 at dt = 0.05 11 / 13 / 24 -> 9 / 13 / 21
+(181 of 298 polished), leader_brake at decel 8 8 / 12 / 18 -> 8 / 10 / 19 (14 of 39); other
+thresholds (1e-3 and 1e-6, 1e-6, 1e-8) within one iteration of these."""
 
 WARM_FLOOR = 1.0
 """Least slack and multiplier of a warm start. A point near the boundary stalls the method:

@@ -71,6 +71,9 @@ rarely recover from (measured with the updates left to go on: 10 of 170 such ste
 us06, leader_brake at 4, 5 and 8 m/s^2, cut_in and udds), so the step is left to the
 next path at once."""
 
+POLISH_TRIES = 2
+"""Candidates of a polish (:meth:`BandedSoftPath.polish`): the interior point's set and one update."""
+
 MIN_TRIES = 2
 """Candidates this path tries at least, whatever the banded path used of the budget."""
 
@@ -307,16 +310,35 @@ class BandedSoftPath:
         not.
         """
         t0 = time.perf_counter()
+        cand = self._cand
+        guess = self._guess(step, step.lbd[cand], step.ubd[cand])
+        if guess is None:
+            self._memory.soft_active = None
+            return None
+        guesses, budget = guess
+        return self._search(step, guesses, budget, t0, count=True)
+
+    def polish(self, step: StepData, y: FloatArray, budget: int = POLISH_TRIES) -> Solution | None:
+        """The exact optimum for the active set that dual ``y`` holds (as the interior point sees it), or None.
+
+        The same acceptance as :meth:`try_solve` (every row within ROW_TOL, every
+        active multiplier of the optimal sign), at most ``budget`` factorisations, no
+        shift; it records the answer in the memory like :meth:`try_solve` but does not
+        count it among this path's hits (the interior point found the set).
+        """
+        cand = self._cand
+        lower, upper = active_from_dual(y[cand])
+        fin_l, fin_u = np.isfinite(step.lbd[cand]), np.isfinite(step.ubd[cand])
+        return self._search(step, [(lower & fin_l, upper & fin_u)], budget, time.perf_counter(), count=False)
+
+    def _search(self, step: StepData, guesses: list[tuple[BoolArray, BoolArray]], budget: int, t0: float,
+                count: bool) -> Solution | None:
+        """Try the guesses in order, then primal-dual updates, within ``budget`` candidates."""
         key, Ax, Px, lb, ub, q = step.T_h, step.Ax, step.Px, step.lbd, step.ubd, step.q
         lay = self.layout
         mem = self._memory
         cand = self._cand
         lb_c, ub_c = lb[cand], ub[cand]
-        guess = self._guess(step, lb_c, ub_c)
-        if guess is None:
-            mem.soft_active = None
-            return None
-        guesses, budget = guess
         lower, upper = guesses.pop(0)
         tol = ROW_TOL
         base = np.zeros(lay.M)
@@ -360,7 +382,7 @@ class BandedSoftPath:
                 y = np.zeros(self._m)
                 y[lay.rows] = sol[lay.row_pos]
                 y[cand] = lam
-                self.hits += 1
+                self.hits += count
                 z = x + step.z_ref
                 mem.record(z, y, step.t0, step.uniform)
                 # This path continues from its set (advanced by a stage: the stage where a

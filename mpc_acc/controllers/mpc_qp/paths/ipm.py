@@ -14,7 +14,8 @@ import time
 from typing import ClassVar
 
 from mpc_acc.controllers.mpc_qp.data import StepData
-from mpc_acc.controllers.mpc_qp.ipm import BandedIpm
+from mpc_acc.controllers.mpc_qp.ipm import BandedIpm, FloatArray, Polish
+from mpc_acc.controllers.mpc_qp.paths.banded_soft import BandedSoftPath
 from mpc_acc.controllers.mpc_qp.solution import Solution, SolveStatus, Stage
 from mpc_acc.controllers.mpc_qp.warm import SolutionMemory
 
@@ -39,6 +40,10 @@ class IpmPath:
         A QP of the same layout to measure the per-iteration cost on (built by the
         controller from a typical observation); None: no measurement, the cap is
         ``max_iter`` alone and only the clock bounds a solve.
+    polish : BandedSoftPath or None
+        Its exact solve of the active set the iterate shows, tried on the way
+        (:data:`~mpc_acc.controllers.mpc_qp.ipm.POLISH_MU`): an accepted one is the
+        QP's optimum to rounding, iterations before the interior point's tolerance.
 
     Attributes
     ----------
@@ -48,15 +53,19 @@ class IpmPath:
         Steps answered.
     iterations : int
         Iterations over all solves.
+    polished : int
+        Answers that the polish made exact.
     """
 
     stage: ClassVar[Stage] = Stage.MATRICES
     status: ClassVar[SolveStatus] = SolveStatus.IPM
 
     def __init__(self, step: StepData, memory: SolutionMemory, max_iter: int,
-                 calibration: StepData | None = None) -> None:
+                 calibration: StepData | None = None, polish: BandedSoftPath | None = None) -> None:
         self._memory = memory
         self._max_iter = max_iter
+        self._soft = polish
+        self.polished = 0
         self.ipm = BandedIpm(step.layout)
         if calibration is not None:
             c = calibration
@@ -83,7 +92,16 @@ class IpmPath:
         cap = self.cap(deadline)
         if cap == 0:
             return Solution(SolveStatus.DEADLINE, False, None, None, None, 0, time.perf_counter() - t0)
-        r = self.ipm.solve(step.Px, step.Ax, step.q, step.lbd, step.ubd, warm, max_iter=cap, deadline=deadline)
+        polish: Polish | None = None
+        soft = self._soft
+        if soft is not None:
+            def polish(x: FloatArray, y: FloatArray) -> tuple[FloatArray, FloatArray] | None:
+                sol = soft.polish(step, y)  # records the exact answer in the memory
+                if sol is None or sol.z is None:
+                    return None
+                return sol.z - step.z_ref, y
+        r = self.ipm.solve(step.Px, step.Ax, step.q, step.lbd, step.ubd, warm, max_iter=cap, deadline=deadline,
+                           polish=polish)
         self.iterations += r.iterations
         if not r.converged:
             status = SolveStatus.DEADLINE if (r.reason == "iteration cap" and cap < self._max_iter) else \
@@ -91,7 +109,10 @@ class IpmPath:
             return Solution(status, False, None, None, None, r.iterations, time.perf_counter() - t0)
         self.hits += 1
         z = r.x + step.z_ref
-        mem.record(z, r.y, step.t0, step.uniform)
-        mem.active = None  # the banded paths read the next guess off this dual
-        mem.stable = (step.T_h, step.Px)
+        if r.reason == "polished":
+            self.polished += 1  # the polish recorded its exact answer and active set
+        else:
+            mem.record(z, r.y, step.t0, step.uniform)
+            mem.active = None  # the banded paths read the next guess off this dual
+            mem.stable = (step.T_h, step.Px)
         return Solution(SolveStatus.IPM, True, z, None, None, r.iterations, time.perf_counter() - t0)
