@@ -327,7 +327,10 @@ class BandedSoftPath:
         for _ in range(budget):
             fac = self.factor(key, Ax, Px, lower, upper)
             if fac is None:
-                break
+                if not guesses:
+                    break
+                lower, upper = guesses.pop(0)
+                continue
             bound = np.where(upper, ub_c, np.where(lower, lb_c, 0.0))
             rhs = base.copy()
             rhs[lay.bound_pos] = bound[mi]
@@ -349,10 +352,13 @@ class BandedSoftPath:
                 # ends the step (see CONFLICT).
                 held = self._slack_of_soft[(lower | upper)[self._soft_idx]]
                 held = held[lower[held] & (np.abs(lam[held]) > CONFLICT)]
-                if held.size == 0:
+                if held.size:
+                    lower = lower.copy()
+                    lower[held] = False
+                elif guesses:
+                    lower, upper = guesses.pop(0)
+                else:
                     break
-                lower = lower.copy()
-                lower[held] = False
                 continue
             below, above = row_violations(step.matvec_A(x), lb, ub)
             wrong = wrong_signs(lam, lower, upper)
