@@ -50,7 +50,7 @@ def run_all(duration: float | None = None,
         "osqp": getattr(osqp, "__version__", "?"), "casadi": getattr(casadi, "__version__", "?")}}
     for key, scn, ctrl, overrides in runs():
         extra = list(overrides)
-        if ctrl == "mpc-qp" and not any(o.startswith("controller.solver=") for o in overrides):
+        if ctrl == "mpc-qp":
             # No time budget: a deadline miss depends on the machine's load, and the harness
             # compares behaviour bit for bit.
             extra.append("controller.options.step_budget=0")

@@ -45,7 +45,10 @@ STEPS = {"brake4": 60, "brake5": 40, "fast": 60}
 
 
 def _cfg(**kw) -> ControllerConfig:
-    return ControllerConfig(limits=PROFILES["jis-d0801"], detection_range=150.0, horizon=50, **kw)
+    # No time budget: these runs compare step by step, and a deadline miss (OSQP's time limit)
+    # depends on the machine's load.
+    options = {"step_budget": 0.0, **kw.pop("options", {})}
+    return ControllerConfig(limits=PROFILES["jis-d0801"], detection_range=150.0, horizon=50, options=options, **kw)
 
 
 def _advance(x: float, v: float, a: float, j: float, dt: float) -> tuple[float, float, float]:

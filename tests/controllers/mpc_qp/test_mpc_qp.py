@@ -18,7 +18,10 @@ OBS0 = Observation(0.0, 20.0, 0.0, 200.0, 10.0, 0.0)
 
 
 def _cfg(limits: str = "none", **kw):
-    return ControllerConfig(limits=PROFILES[limits], detection_range=1000.0, horizon=50, **kw)
+    # No time budget: these tests check plans and paths step by step, and a deadline miss
+    # depends on the machine's load (tests/closedloop/test_faults.py tests the budget).
+    options = {"step_budget": 0.0, **kw.pop("options", {})}
+    return ControllerConfig(limits=PROFILES[limits], detection_range=1000.0, horizon=50, options=options, **kw)
 
 
 def _advance(x, v, a, j, dt):
