@@ -252,7 +252,7 @@ class MpcQpController(Controller):
                 soft = self.paths.get("banded_soft")
                 self.paths["ipm"] = IpmPath(self._data, self._memory, o.ipm_max_iter,
                                             calibration=self._calibration_step(config, o, tg_plan),
-                                            polish=soft if isinstance(soft, BandedSoftPath) else None)
+                                            polish=soft if o.ipm_polish and isinstance(soft, BandedSoftPath) else None)
             else:
                 self.paths["osqp"] = OsqpPath(self._data, self._memory, o, kkt, banded if o.banded else None)
         else:

@@ -72,7 +72,8 @@ COLD_FLOOR = 1.0
 """Least slack and multiplier of a cold start."""
 
 POLISH_MU = (1e-5, 1e-8)
-"""Mean complementarities at which the active set is handed to the exact polish (when given).
+"""Mean complementarities at which the active set is handed to the exact polish (when given;
+mpc-qp's option ``ipm_polish``, off by default: the attempts cost more time than they save).
 Measured in closed loop (interior-point iterations, median / p90 / max, without -> with): leader_brake
 7 / 14 / 19 -> 4 / 10 / 16 (all 16 answers polished), us06 at dt = 0.05 11 / 13 / 24 -> 9 / 13 / 21
 (181 of 298 polished), leader_brake at decel 8 8 / 12 / 18 -> 8 / 10 / 19 (14 of 39); other
@@ -497,7 +498,7 @@ class BandedIpm:
         return IpmResult(x, w, it, ok, reason if ok or reason != "converged" else "numerical", res)
 
     def calibrate(self, Px: FloatArray, Ax: FloatArray, q: FloatArray, lb: FloatArray, ub: FloatArray,
-                  repeats: int = 7, margin: float = 2.0) -> float:
+                  repeats: int = 7, margin: float = 1.25) -> float:
         """Measure the cost of one iteration on a QP of this layout and keep it (:attr:`iter_cost_s`).
 
         One solve first builds the caches of this pattern of bounds (not timed); then
@@ -505,7 +506,8 @@ class BandedIpm:
         time is kept: the work of an iteration is fixed, so the least time is its cost
         on this machine and the rest is other load (a busy machine at construction must
         not shrink every later cap). The clock check before each iteration holds the
-        deadline whatever the load later. Returns the cost [s].
+        deadline whatever the load later, to within one iteration, which the share of
+        the step budget left to the rest of the step covers. Returns the cost [s].
         """
         self.iter_cost_s = 0.0
         self.solve(Px, Ax, q, lb, ub, max_iter=50)

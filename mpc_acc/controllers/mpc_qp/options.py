@@ -105,6 +105,11 @@ class RealTime(Options):
     ipm_max_iter: int = option(
         40, lo=1, doc="iteration cap of the banded interior point (solver 'ipm'); it converges in 5-12 "
         "warm-started, 9-21 cold (measured) [-]")
+    ipm_polish: bool = option(
+        False, doc="hand the interior point's active set to the soft banded path's exact solve on the way "
+        "(the answer is then exact to rounding, a few iterations earlier); off: on us06 at dt = 0.05 the "
+        "attempts cost more than the iterations they save (median interior-point step 2.3 ms with, 1.5 "
+        "without)")
 
 
 @dataclass(frozen=True)

@@ -194,3 +194,47 @@ def test_speed_rows_relaxed_exactly_when_v_nonnegative_is_infeasible(v0, a0):
     # Continuous-time check of the bound: v0 - a0^2 / (2 jerk limit) < 0 is necessary.
     if not step.v_plain:
         assert v0 - a0 * a0 / (2 * 2.5) < 0.0
+
+
+def test_polish_hook_ends_the_method_with_its_answer():
+    # The hook is asked once the mean complementarity falls below each POLISH_MU; an answer
+    # ends the method with it, a refusal lets it go on to its own tolerance.
+    from mpc_acc.controllers.mpc_qp.ipm import POLISH_MU
+
+    ctrl, step, _ = _qp("braking_leader")
+    ipm = BandedIpm(ctrl.layout)
+    args = (step.Px, step.Ax, step.q, step.lbd, step.ubd)
+    full = ipm.solve(*args)
+    asked: list[float] = []
+
+    def refuse(x, y):
+        asked.append(float(np.abs(x - full.x).max()))
+        return None
+
+    r = ipm.solve(*args, polish=refuse)
+    assert r.reason == "converged" and len(asked) == len(POLISH_MU)
+    assert r.iterations == full.iterations and np.array_equal(r.x, full.x)
+    exact = (full.x + 1.0, full.y)
+    r = ipm.solve(*args, polish=lambda x, y: exact)
+    assert r.reason == "polished" and r.converged and r.x is exact[0] and r.iterations < full.iterations
+
+
+def test_polished_closed_loop_matches_the_unpolished_one():
+    # With the soft banded path's exact polish, behind a leader braking at 5 m/s^2 (soft rows
+    # bind): the polish answers some interior-point steps, and the closed loop is the same to
+    # the interior point's tolerance.
+    from mpc_acc.catalog import shipped_path
+    from mpc_acc.closedloop.scenario import load_scenario
+    from mpc_acc.closedloop.simulation import simulate
+    from mpc_acc.controllers import make_controller
+
+    runs = {}
+    for polish in (0, 1):
+        sc = load_scenario(shipped_path("leader_brake"), ["leader.decel=5", "simulation.duration=12",
+                                                          "controller.options.step_budget=0",
+                                                          f"controller.options.ipm_polish={polish}"])
+        ctrl = make_controller("mpc-qp", sc.config_for("mpc-qp"))
+        runs[polish] = (simulate(sc, ctrl), ctrl.inner.paths["ipm"])
+    assert runs[1][1].polished > 0 and runs[0][1].polished == 0
+    assert np.abs(runs[1][0].jerk_cmd - runs[0][0].jerk_cmd).max() < 1e-5
+    assert np.abs(runs[1][0].gap - runs[0][0].gap).max() < 1e-6
