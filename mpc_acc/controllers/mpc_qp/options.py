@@ -103,8 +103,9 @@ class RealTime(Options):
         "it (the interior point's iteration cap is sized from its measured per-iteration cost; OSQP gets it as "
         "its time limit) is a deadline miss and the step commands the certified fallback; 0: no budget [-]")
     ipm_max_iter: int = option(
-        40, lo=1, doc="iteration cap of the banded interior point (solver 'ipm'); it converges in 5-12 "
-        "warm-started, 9-21 cold (measured) [-]")
+        60, lo=1, doc="iteration cap of the banded interior point (solver 'ipm'), with the time budget's cap; "
+        "it converges in 5-16 iterations warm-started, 9-30 cold, and up to 41 on the hardest QPs of 2000 "
+        "stress cases (measured) [-]")
     ipm_polish: bool = option(
         False, doc="hand the interior point's active set to the soft banded path's exact solve on the way "
         "(the answer is then exact to rounding, a few iterations earlier); off: on us06 at dt = 0.05 the "

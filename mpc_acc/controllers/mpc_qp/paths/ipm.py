@@ -14,12 +14,16 @@ import time
 from typing import ClassVar
 
 from mpc_acc.controllers.mpc_qp.data import StepData
-from mpc_acc.controllers.mpc_qp.ipm import BandedIpm, FloatArray, Polish
+from mpc_acc.controllers.mpc_qp.ipm import BandedIpm, FloatArray, IpmResult, Polish
 from mpc_acc.controllers.mpc_qp.paths.banded_soft import BandedSoftPath
 from mpc_acc.controllers.mpc_qp.solution import Solution, SolveStatus, Stage
 from mpc_acc.controllers.mpc_qp.warm import SolutionMemory
 
 __all__ = ["IpmPath"]
+
+WARM_ITER = 20
+"""Iterations a warm start gets before the solve starts again cold (warm starts converge in 5-16,
+p99 16, max 24, on 1,043 measured QPs; a stalled one does not converge at all)."""
 
 _STATUS = {"iteration cap": SolveStatus.IPM_CAP, "numerical": SolveStatus.IPM_NUMERICAL,
            "deadline": SolveStatus.DEADLINE}
@@ -100,8 +104,17 @@ class IpmPath:
                 if sol is None or sol.z is None:
                     return None
                 return sol.z - step.z_ref, y
-        r = self.ipm.solve(step.Px, step.Ax, step.q, step.lbd, step.ubd, warm, max_iter=cap, deadline=deadline,
-                           polish=polish)
+        args = (step.Px, step.Ax, step.q, step.lbd, step.ubd)
+        r = self.ipm.solve(*args, warm, max_iter=min(cap, WARM_ITER) if warm is not None else cap,
+                           deadline=deadline, polish=polish)
+        if warm is not None and not r.converged and r.reason != "deadline":
+            # A warm start that stalls (one stress case of 2000: 200 iterations without
+            # converging, 17 cold): start again cold with what is left of the cap.
+            left = min(cap - r.iterations, self.cap(deadline))
+            if left > 0:
+                used = r.iterations
+                r = self.ipm.solve(*args, None, max_iter=left, deadline=deadline, polish=polish)
+                r = IpmResult(r.x, r.y, used + r.iterations, r.converged, r.reason, r.residual)
         self.iterations += r.iterations
         if not r.converged:
             status = SolveStatus.DEADLINE if (r.reason == "iteration cap" and cap < self._max_iter) else \
