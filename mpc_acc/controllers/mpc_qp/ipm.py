@@ -57,7 +57,8 @@ Polish = Callable[[FloatArray, FloatArray], "tuple[FloatArray, FloatArray] | Non
 """``polish(x, y) -> (x, y) or None``: the exact solve of the active set a dual holds."""
 
 EPS_RES = 1e-9
-"""Residual tolerance: the rows [m, m/s, m/s^2, m/s^3] and the stationarity (relative to ``1 + |q|``)."""
+"""Residual tolerance: the rows [m, m/s, m/s^2, m/s^3] and the stationarity (relative to one plus
+its largest term)."""
 
 EPS_MU = 1e-11
 """Tolerance of the mean complementarity ``t'z / (number of one-sided constraints)``."""
@@ -78,6 +79,10 @@ Measured in closed loop (interior-point iterations, median / p90 / max, without 
 7 / 14 / 19 -> 4 / 10 / 16 (all 16 answers polished), us06 at dt = 0.05 11 / 13 / 24 -> 9 / 13 / 21
 (181 of 298 polished), leader_brake at decel 8 8 / 12 / 18 -> 8 / 10 / 19 (14 of 39); other
 thresholds (1e-3 and 1e-6, 1e-6, 1e-8) within one iteration of these."""
+
+STALL_MU = 1e-3
+"""Mean complementarity above which a solve counts as stalled after ``stall`` iterations (a
+converging one is below 1e-7 after 20; the stalled warm start of a stress case was at 1e-2)."""
 
 WARM_FLOOR = 1.0
 """Least slack and multiplier of a warm start. A point near the boundary stalls the method:
@@ -101,7 +106,8 @@ class IpmResult:
     converged : bool
         Whether every tolerance was met (and the iterate is finite).
     reason : str
-        ``"converged"``, ``"polished"``, ``"iteration cap"``, ``"deadline"`` or ``"numerical"``.
+        ``"converged"``, ``"polished"``, ``"iteration cap"``, ``"stalled"``, ``"deadline"`` or
+        ``"numerical"``.
     residual : float
         The largest scaled residual of the last iterate.
     """
@@ -329,7 +335,7 @@ class BandedIpm:
     def solve(self, Px: FloatArray, Ax: FloatArray, q: FloatArray, lb: FloatArray, ub: FloatArray,
               warm: tuple[FloatArray, FloatArray] | None = None, max_iter: int = 50,
               deadline: float = math.inf, trace: list[float] | None = None,
-              polish: Polish | None = None) -> IpmResult:
+              polish: Polish | None = None, stall: int = 0) -> IpmResult:
         """Solve ``min 1/2 x'Px + q'x, lb <= A x <= ub`` on the layout's structure.
 
         Parameters
@@ -358,6 +364,10 @@ class BandedIpm:
             multiplier exceeds its slack). It is tried when the mean complementarity
             first falls below each of :data:`POLISH_MU`; an answer ends the method
             (reason ``"polished"``): the exact optimum, found iterations earlier.
+        stall : int
+            If > 0: after this many iterations with the mean complementarity still
+            above :data:`STALL_MU` the method gives up (reason ``"stalled"``), so that
+            a caller can start again from elsewhere (0: never).
 
         Returns
         -------
@@ -407,12 +417,15 @@ class BandedIpm:
         Sx = S.mul(x)
         t[:] = np.maximum(Sx - h, floor)
 
-        def residuals() -> tuple[FloatArray, FloatArray, FloatArray]:
-            rd_ = mul(p_ptr, p_idx, Pv, n, n, x) + q + mul(et_ptr, et_idx, Etv, n, meq, y) - St.mul(z)
-            return rd_, mul(e_ptr, e_idx, Ev, meq, n, x) - b, S.mul(x) - h - t
+        def residuals() -> tuple[FloatArray, FloatArray, FloatArray, float]:
+            # With the stationarity's scale: 1 + its largest term (the multipliers of hard rows
+            # reach 1e4 behind a hard-braking leader, where an absolute 1e-9 is below rounding).
+            terms = (mul(p_ptr, p_idx, Pv, n, n, x), mul(et_ptr, et_idx, Etv, n, meq, y), St.mul(z))
+            scale = 1.0 + max(float(np.abs(v).max()) for v in (*terms, q))
+            return (terms[0] + q + terms[1] - terms[2], mul(e_ptr, e_idx, Ev, meq, n, x) - b,
+                    S.mul(x) - h - t, scale)
 
-        rd, re, ri = residuals()
-        scale_d = 1.0 + float(np.abs(q).max())
+        rd, re, ri, scale_d = residuals()
         rhs = np.zeros(self.M)
         cost = self.iter_cost_s
         it = 0
@@ -436,7 +449,7 @@ class BandedIpm:
             if mu <= EPS_MU or exact:
                 # The residuals below are updated by (1 - step) each iteration, which is exact
                 # up to the rounding of the linear solves: recompute them before stopping.
-                rd, re, ri = residuals()
+                rd, re, ri, scale_d = residuals()
                 res = max(float(np.abs(rd).max()) / scale_d, float(np.abs(re).max()),
                           float(np.abs(ri).max()) if ns else 0.0, mu * (EPS_RES / EPS_MU))
                 if res <= EPS_RES:
@@ -445,6 +458,9 @@ class BandedIpm:
                 exact = True  # not there yet: from now on, the exact residuals every iteration
             if it >= max_iter:
                 reason = "iteration cap"
+                break
+            if stall and it >= stall and mu > STALL_MU:
+                reason = "stalled"
                 break
             if cost and time.perf_counter() + cost > deadline:
                 reason = "deadline"

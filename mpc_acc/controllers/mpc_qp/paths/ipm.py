@@ -22,10 +22,10 @@ from mpc_acc.controllers.mpc_qp.warm import SolutionMemory
 __all__ = ["IpmPath"]
 
 WARM_ITER = 20
-"""Iterations a warm start gets before the solve starts again cold (warm starts converge in 5-16,
-p99 16, max 24, on 1,043 measured QPs; a stalled one does not converge at all)."""
+"""Iterations after which a warm start still far from converging (``STALL_MU``) starts again cold
+(warm starts converge in 5-16, p99 16, max 24, on 1,043 measured QPs; a stalled one not at all)."""
 
-_STATUS = {"iteration cap": SolveStatus.IPM_CAP, "numerical": SolveStatus.IPM_NUMERICAL,
+_STATUS = {"iteration cap": SolveStatus.IPM_CAP, "stalled": SolveStatus.IPM_CAP, "numerical": SolveStatus.IPM_NUMERICAL,
            "deadline": SolveStatus.DEADLINE}
 
 
@@ -105,9 +105,9 @@ class IpmPath:
                     return None
                 return sol.z - step.z_ref, y
         args = (step.Px, step.Ax, step.q, step.lbd, step.ubd)
-        r = self.ipm.solve(*args, warm, max_iter=min(cap, WARM_ITER) if warm is not None else cap,
-                           deadline=deadline, polish=polish)
-        if warm is not None and not r.converged and r.reason != "deadline":
+        r = self.ipm.solve(*args, warm, max_iter=cap, deadline=deadline, polish=polish,
+                           stall=WARM_ITER if warm is not None else 0)
+        if r.reason in ("stalled", "numerical") and warm is not None:
             # A warm start that stalls (one stress case of 2000: 200 iterations without
             # converging, 17 cold): start again cold with what is left of the cap.
             left = min(cap - r.iterations, self.cap(deadline))
