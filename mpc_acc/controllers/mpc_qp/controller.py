@@ -258,8 +258,8 @@ class MpcQpController(Controller):
         else:
             self.paths["qpsolvers"] = QpSolversPath(self._data, self._memory, qp_name)
         self._chain = SolveChain(list(self.paths.values()), parametric)
-        self._budget = o.step_budget * config.dt if direct and o.step_budget > 0.0 else math.inf
-        self._solve_budget = SOLVE_SHARE * self._budget
+        # The solve chain's share of the step budget (none without a budget, or for a qpsolvers backend).
+        self._solve_budget = SOLVE_SHARE * o.step_budget * config.dt if direct and o.step_budget > 0.0 else math.inf
         self._leader = LeaderMemory(o.hold_steps, config.detection_range, config.dt)
         self._engagement = Engagement(config.p, o.t_arrival_max, o.reengage_dv, replan=config.arrival == "replan",
                                       remaining="arrival")

@@ -203,7 +203,6 @@ class BandedIpm:
     def __init__(self, layout: QpLayout) -> None:
         L = layout
         N, n, m = L.N, L.n, L.m
-        self.layout = L
         self.n, self.m = n, m
         is_eq = np.zeros(m, dtype=bool)
         for b in L.blocks.values():
