@@ -15,7 +15,7 @@ import numpy.typing as npt
 
 from mpc_acc.controllers.mpc_qp.layout import QpLayout, RowKind
 
-__all__ = ["BandedLayout", "SoftBandedLayout", "banded_layout"]
+__all__ = ["BandedLayout", "SoftBandedLayout", "banded_layout", "kkt_positions"]
 
 IntArray = npt.NDArray[np.intp]
 
@@ -87,6 +87,35 @@ class SoftBandedLayout(BandedLayout):
     """Their KKT column."""
 
 
+def kkt_positions(seq: list[tuple[bool, int]], n: int, m: int) -> tuple[int, IntArray, IntArray]:
+    """``(M, position of each variable, position of each row)`` of a KKT ordering (-1: not in it).
+
+    ``seq`` lists the unknowns in order, ``(True, row)`` for a row's multiplier and
+    ``(False, column)`` for a variable.
+    """
+    pos_var = np.full(n, -1, dtype=np.intp)
+    pos_row = np.full(m, -1, dtype=np.intp)
+    for p, (is_row, i) in enumerate(seq):
+        (pos_row if is_row else pos_var)[i] = p
+    return len(seq), pos_var, pos_row
+
+
+def _entries(pos_var: IntArray, pos_row: IntArray, p_row: IntArray, p_col: IntArray, p_src: IntArray,
+             off: IntArray, a_row: IntArray, a_col: IntArray, a_src: IntArray,
+             bpos: IntArray) -> tuple[IntArray, IntArray, int, int]:
+    """(KKT row, KKT column) of every entry, in the order of the value sources, and the bandwidths.
+
+    In this order: P's entries ``p_src`` and the transposes of its off-diagonal ones
+    ``off``; A's entries ``a_src`` on the stationarity side, then on the constraint
+    side; the diagonals ``bpos``.
+    """
+    r_all = np.concatenate([pos_var[p_row[p_src]], pos_var[p_col[off]],
+                            pos_var[a_col[a_src]], pos_row[a_row[a_src]], bpos])
+    c_all = np.concatenate([pos_var[p_col[p_src]], pos_var[p_row[off]],
+                            pos_row[a_row[a_src]], pos_var[a_col[a_src]], bpos])
+    return r_all, c_all, int(np.max(r_all - c_all)), int(np.max(c_all - r_all))
+
+
 @overload
 def banded_layout(layout: QpLayout, bounds: bool, soft: Literal[False] = False) -> BandedLayout: ...
 
@@ -128,11 +157,7 @@ def banded_layout(layout: QpLayout, bounds: bool, soft: bool = False) -> BandedL
             seq += [(False, L.iu + k)]
             if bounds:
                 seq += [(True, b.start + k) for b in on_input]
-    M = len(seq)
-    pos_var = np.full(n, -1, dtype=np.intp)
-    pos_row = np.full(m, -1, dtype=np.intp)
-    for p, (is_row, i) in enumerate(seq):
-        (pos_row if is_row else pos_var)[i] = p
+    M, pos_var, pos_row = kkt_positions(seq, n, m)
     bound_rows = L.bound_rows if bounds else np.zeros(0, dtype=np.intp)
     # (KKT row, KKT column) of every entry and where its value comes from.
     P, A = L.P, L.A
@@ -146,12 +171,7 @@ def banded_layout(layout: QpLayout, bounds: bool, soft: bool = False) -> BandedL
     if np.any(pos_var[a_col[a_src]] < 0):  # pragma: no cover - structural invariant
         raise AssertionError("banded KKT: a constraint row of the system involves a slack")
     bpos = pos_row[bound_rows]
-    r_all = np.concatenate([pos_var[p_row[p_src]], pos_var[p_col[off]],
-                            pos_var[a_col[a_src]], pos_row[a_row[a_src]], bpos])
-    c_all = np.concatenate([pos_var[p_col[p_src]], pos_var[p_row[off]],
-                            pos_row[a_row[a_src]], pos_var[a_col[a_src]], bpos])
-    kl = int(np.max(r_all - c_all))
-    ku = int(np.max(c_all - r_all))
+    r_all, c_all, kl, ku = _entries(pos_var, pos_row, p_row, p_col, p_src, off, a_row, a_col, a_src, bpos)
     # The bound rows' constraint-side entries, switched off while a bound is inactive.
     is_bound = np.zeros(m, dtype=bool)
     is_bound[bound_rows] = True
@@ -233,11 +253,7 @@ def _soft_layout(layout: QpLayout, bounds: bool) -> SoftBandedLayout:
         seq += [(False, int(c)) for c in slack_vars if var_stage[c] == k]
         if k < N:
             seq += [(False, L.iu + k)]
-    M = len(seq)
-    pos_var = np.full(n, -1, dtype=np.intp)
-    pos_row = np.full(m, -1, dtype=np.intp)
-    for p, (is_row, i) in enumerate(seq):
-        (pos_row if is_row else pos_var)[i] = p
+    M, pos_var, pos_row = kkt_positions(seq, n, m)
     if np.any(pos_var < 0):  # pragma: no cover - structural invariant
         raise AssertionError("banded KKT: a variable has no place in the soft system")
     mult_rows = np.asarray(mult, dtype=np.intp)
@@ -253,12 +269,7 @@ def _soft_layout(layout: QpLayout, bounds: bool) -> SoftBandedLayout:
     a_src = np.flatnonzero(pos_row[a_row] >= 0)
     bpos = pos_row[mult_rows]
     fpos = pos_var[fix_var]
-    r_all = np.concatenate([pos_var[p_row[p_src]], pos_var[p_col[off]],
-                            pos_var[a_col[a_src]], pos_row[a_row[a_src]], bpos])
-    c_all = np.concatenate([pos_var[p_col[p_src]], pos_var[p_row[off]],
-                            pos_row[a_row[a_src]], pos_var[a_col[a_src]], bpos])
-    kl = int(np.max(r_all - c_all))
-    ku = int(np.max(c_all - r_all))
+    r_all, c_all, kl, ku = _entries(pos_var, pos_row, p_row, p_col, p_src, off, a_row, a_col, a_src, bpos)
     is_mult = np.zeros(m, dtype=bool)
     is_mult[mult_rows] = True
     a_bound = np.flatnonzero(is_mult[a_row[a_src]])

@@ -41,6 +41,7 @@ import numpy.typing as npt
 import scipy.sparse as sp
 from scipy.linalg.lapack import dgbtrf, dgbtrs
 
+from mpc_acc.controllers.mpc_qp.banded_layout import kkt_positions
 from mpc_acc.controllers.mpc_qp.layout import QpLayout, RowKind
 
 try:  # scipy's compiled kernel, without scipy.sparse's ~5 us of dispatch per product
@@ -220,11 +221,8 @@ class BandedIpm:
                 seq += [(False, L.isg + k - 1), (False, L.isv + k - 1)]
             if k < N:
                 seq += [(False, L.iu + k)]
-        self.M = M = len(seq)
-        pos_var = np.full(n, -1, dtype=np.intp)
-        pos_row = np.full(m, -1, dtype=np.intp)
-        for p, (is_row, i) in enumerate(seq):
-            (pos_row if is_row else pos_var)[i] = p
+        M, pos_var, pos_row = kkt_positions(seq, n, m)
+        self.M = M
         if np.any(pos_var < 0) or np.any(pos_row[self.eq] < 0):  # pragma: no cover - structural invariant
             raise AssertionError("banded IPM: the KKT ordering misses a variable or an equality row")
         self.var_pos = pos_var
@@ -272,21 +270,21 @@ class BandedIpm:
         self._flat_h = flat[:nh]
         self._flat_e = flat[nh:]
         # E (equality rows of A) as CSR: the positions of its values in A's CSC data.
+        # Their data are 1 + the source position; the structures are multiplied with per-step values.
         E_idx = sp.csc_matrix((eq_src + 1.0, A.indices[eq_src], np.searchsorted(eq_src, A.indptr)),
                               shape=(m, n))[self.eq].tocsr()
-        E_idx.sort_indices()
-        self._E = (E_idx.indptr, E_idx.indices, E_idx.data.astype(np.intp) - 1, self.eq.size)
-        Et_idx = E_idx.T.tocsr()
-        Et_idx.sort_indices()
-        self._Et = (Et_idx.indptr, Et_idx.indices, Et_idx.data.astype(np.intp) - 1)
+        self._E = _Csr(E_idx)
+        self._Et = _Csr(E_idx.T.tocsr())
+        self._E_src = self._E.data.astype(np.intp) - 1
+        self._Et_src = self._Et.data.astype(np.intp) - 1
         # The full symmetric P as CSR, its values gathered from the upper triangle's CSC data.
         src = np.arange(1, p_row.size + 1, dtype=float)
         upper = sp.csr_matrix((src, (p_row, p_col)), shape=(n, n))
         lower = sp.csr_matrix((np.where(p_row != p_col, src, 0.0), (p_col, p_row)), shape=(n, n))
         full = (upper + lower).tocsr()
         full.eliminate_zeros()
-        full.sort_indices()
-        self._Pfull = (full.indptr, full.indices, full.data.astype(np.intp) - 1)
+        self._Pfull = _Csr(full)
+        self._P_src = self._Pfull.data.astype(np.intp) - 1
         self._sides: dict[bytes, _Sides] = {}
         self._P_key: FloatArray | None = None
         self._P_vals: tuple[FloatArray, FloatArray] = (np.zeros(nh), np.zeros(0))
@@ -302,7 +300,7 @@ class BandedIpm:
     def _p_values(self, Px: FloatArray) -> tuple[FloatArray, FloatArray]:
         """(P's part of the Hessian entries, values of the full symmetric P); cached by identity."""
         if self._P_key is not Px:
-            self._P_vals = (np.asarray(self._Pmap @ Px, dtype=float), Px[self._Pfull[2]])
+            self._P_vals = (np.asarray(self._Pmap @ Px, dtype=float), Px[self._P_src])
             self._P_key = Px
         return self._P_vals
 
@@ -313,7 +311,7 @@ class BandedIpm:
             vals = Ax[self._eq_src]
             f = ab0.reshape(-1, order="F")
             f[self._flat_e] = np.concatenate([vals, vals])
-            self._A_vals = (ab0, Ax[self._E[2]], Ax[self._Et[2]])
+            self._A_vals = (ab0, Ax[self._E_src], Ax[self._Et_src])
             self._A_key = Ax
         return self._A_vals
 
@@ -333,8 +331,7 @@ class BandedIpm:
 
     def solve(self, Px: FloatArray, Ax: FloatArray, q: FloatArray, lb: FloatArray, ub: FloatArray,
               warm: tuple[FloatArray, FloatArray] | None = None, max_iter: int = 50,
-              deadline: float = math.inf, trace: list[float] | None = None,
-              polish: Polish | None = None, stall: int = 0) -> IpmResult:
+              deadline: float = math.inf, polish: Polish | None = None, stall: int = 0) -> IpmResult:
         """Solve ``min 1/2 x'Px + q'x, lb <= A x <= ub`` on the layout's structure.
 
         Parameters
@@ -355,8 +352,6 @@ class BandedIpm:
         deadline : float
             A ``time.perf_counter()`` value: no iteration starts that would end after it
             at the measured cost :attr:`iter_cost_s`.
-        trace : list, optional
-            If given, the mean complementarity of every iterate is appended to it.
         polish : callable, optional
             ``polish(x, y) -> (x, y) or None``: an exact solve of the active set that
             the dual ``y`` holds (a one-sided constraint counts as active when its
@@ -382,19 +377,10 @@ class BandedIpm:
         b = lb[eq]
         Hp, Pv = self._p_values(Px)
         ab0, Ev, Etv = self._a_values(Ax)
-        p_ptr, p_idx = self._Pfull[0], self._Pfull[1]
-        e_ptr, e_idx, _, meq = self._E
-        et_ptr, et_idx = self._Et[0], self._Et[1]
+        Pf, E, Et = self._Pfull, self._E, self._Et
+        meq = eq.size
         ab, abf, flat_h = self._ab, self._abf, self._flat_h
         var_pos, eq_pos = self.var_pos, self.eq_pos
-        kernel = _csr_matvec
-        if kernel is None:  # pragma: no cover
-            raise RuntimeError("banded IPM: scipy.sparse._sparsetools.csr_matvec is not available")
-
-        def mul(ptr: IntArray, idx: IntArray, data: FloatArray, rows: int, cols: int, v: FloatArray) -> FloatArray:
-            out = np.zeros(rows)
-            kernel(rows, cols, ptr, idx, data, v, out)
-            return out
 
         if warm is not None:
             x = np.array(warm[0], dtype=float)
@@ -419,10 +405,9 @@ class BandedIpm:
         def residuals() -> tuple[FloatArray, FloatArray, FloatArray, float]:
             # With the stationarity's scale: 1 + its largest term (the multipliers of hard rows
             # reach 1e4 behind a hard-braking leader, where an absolute 1e-9 is below rounding).
-            terms = (mul(p_ptr, p_idx, Pv, n, n, x), mul(et_ptr, et_idx, Etv, n, meq, y), St.mul(z))
+            terms = (Pf.mul(x, Pv), Et.mul(y, Etv), St.mul(z))
             scale = 1.0 + max(float(np.abs(v).max()) for v in (*terms, q))
-            return (terms[0] + q + terms[1] - terms[2], mul(e_ptr, e_idx, Ev, meq, n, x) - b,
-                    S.mul(x) - h - t, scale)
+            return terms[0] + q + terms[1] - terms[2], E.mul(x, Ev) - b, S.mul(x) - h - t, scale
 
         rd, re, ri, scale_d = residuals()
         rhs = np.zeros(self.M)
@@ -434,8 +419,6 @@ class BandedIpm:
         polish_at = list(POLISH_MU) if polish is not None else []
         while True:
             mu = float(t @ z) / ns if ns else 0.0
-            if trace is not None:
-                trace.append(mu)
             if polish_at and mu <= polish_at[0] and polish is not None:
                 while polish_at and mu <= polish_at[0]:
                     polish_at.pop(0)
