@@ -20,7 +20,8 @@ from the next state is the tail of the current one), so:
   (a cut-in closer than safe, behind a leader that is not braking hard, needs
   no more). It enters **emergency** mode only when comfort braking would not
   keep ``s_min - brake_tol`` against the leader's *current* deceleration (a
-  leader braking harder than ``D_l``): it then brakes with ``a_emergency``
+  leader braking harder than ``D_l``; every certificate of the step is then
+  taken against the observed deceleration, ``max(D_l, -a_l)``): it then brakes with ``a_emergency``
   (default -9 m/s^2) and ``j_emergency`` (default 30 m/s^3), beyond the comfort
   limits, until comfort braking suffices again. Emergency steps are counted
   and reported; they never produce NaN.
@@ -355,7 +356,12 @@ class SafetyShield(Controller):
             self.clipped += 1
             jerk = min(max(jerk, lo), hi)
             cmd = Command(jerk=jerk, mode=cmd.mode, solver_ok=cmd.solver_ok, fallback=cmd.fallback, info=cmd.info)
-        if self._safe_after(obs, jerk, self.D_l, self.shield.s_min):
+        # What the leader is actually doing counts when it is worse than the envelope: a leader
+        # braking harder than D_l is assumed to go on braking so to a stop (issue 13, S2: against
+        # D_l alone the certificate passed while a 10 m/s^2 leader closed a 2 m gap).
+        D_obs = -obs.a_l
+        D_cert = D_obs if D_obs > self.D_l else self.D_l  # NaN a_l: the envelope's D_l
+        if self._safe_after(obs, jerk, D_cert, self.shield.s_min):
             self._emergency = False
             return cmd
         brake = brake_jerk(obs.a, lim.a_min, J, dt)
@@ -367,7 +373,7 @@ class SafetyShield(Controller):
         # brakes harder than the comfort limit right now: only then is it an emergency.
         D_now = max(-obs.a_l, 1e-3)
         floor = self.shield.s_min - self.shield.brake_tol
-        if (self._safe_after(obs, brake, self.D_l, floor)
+        if (self._safe_after(obs, brake, D_cert, floor)
                 or (D_now <= self.D_l + 1e-9 and self._safe_after(obs, brake, D_now, floor))):
             self._emergency = False
             self.overrides += 1
