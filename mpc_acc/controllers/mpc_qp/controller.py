@@ -250,9 +250,12 @@ class MpcQpController(Controller):
                 self.paths["cached_kkt"] = kkt
             if backend == "ipm":
                 soft = self.paths.get("banded_soft")
+                backup = OsqpPath(self._data, self._memory, o, None, banded if o.banded else None) \
+                    if o.ipm_backup else None
                 self.paths["ipm"] = IpmPath(self._data, self._memory, o.ipm_max_iter,
                                             calibration=self._calibration_step(config, o, tg_plan),
-                                            polish=soft if o.ipm_polish and isinstance(soft, BandedSoftPath) else None)
+                                            polish=soft if o.ipm_polish and isinstance(soft, BandedSoftPath) else None,
+                                            backup=backup)
             else:
                 self.paths["osqp"] = OsqpPath(self._data, self._memory, o, kkt, banded if o.banded else None)
         else:

@@ -279,12 +279,20 @@ class StepData:
         which that plan meets; otherwise the plain bounds stay. Needs the grid only.
         """
         v0, a0 = self.v0, self.a0
-        jl_min = self.jl0 if jerk_limits is None else float(np.min(jerk_limits))
-        if a0 >= 0.0 or v0 - a0 * a0 / (2.0 * jl_min) >= 0.0:
-            return None  # even the slowest recovery of the deceleration ends above zero speed
+        if a0 >= 0.0:
+            return None
         hs = self.hs
+        a_top = max(self.a_max, a0)
+        jl_min, jl_max = (self.jl0, self.jl0) if jerk_limits is None else \
+            (float(np.min(jerk_limits)), float(np.max(jerk_limits)))
+        # Even the slowest recovery of the deceleration, a continuous ramp at jl_min, ends above
+        # zero speed; the stage ends follow that ramp (jerk jl on every stage until a >= 0) when
+        # no stage is longer than a_top / jl. Longer stages (a horizon stretched to a far
+        # arrival: N = 5 with 12 s stages) recover more slowly: then the stages decide.
+        if v0 - a0 * a0 / (2.0 * jl_min) >= 0.0 and (self.dt if self.uniform else float(hs.max())) * jl_max <= a_top:
+            return None
         out = np.empty(self.N)
-        v, a, a_top = v0, a0, max(self.a_max, a0)
+        v, a = v0, a0
         for k in range(self.N):
             h = float(hs[k])
             jl = self.jl0 if jerk_limits is None else float(jerk_limits[k])

@@ -6,7 +6,7 @@ group               what
 :class:`Weights`    the cost: jerk, stage and terminal tracking, cruise, slacks
 :class:`Planning`   the arrival, the horizon grid, the leader model
 :class:`SolvePaths` which exact direct paths run before the last resort
-:class:`RealTime`   the step's time budget, the interior point's iteration cap
+:class:`RealTime`   the step's time budget, the interior point's iteration cap, its backup
 :class:`OsqpSettings` the OSQP instances (tolerances, polishing, ADMM settings)
 =================== =========================================================
 
@@ -103,9 +103,14 @@ class RealTime(Options):
         "it (the interior point's iteration cap is sized from its measured per-iteration cost; OSQP gets it as "
         "its time limit) is a deadline miss and the step commands the certified fallback; 0: no budget [-]")
     ipm_max_iter: int = option(
-        60, lo=1, doc="iteration cap of the banded interior point (solver 'ipm'), with the time budget's cap; "
-        "it converges in 5-16 iterations warm-started, 9-30 cold, and up to 41 on the hardest QPs of 2000 "
-        "stress cases (measured) [-]")
+        100, lo=1, doc="iteration cap of the banded interior point (solver 'ipm'), with the time budget's cap; "
+        "it converges in 5-16 iterations warm-started, 9-30 cold, up to 41 on the hardest QPs of 2000 "
+        "stress cases, and 61-80 cold on the badly scaled QPs of horizons of 0.25-0.5 s (N = 5, terminal "
+        "weights ~6e6; measured) [-]")
+    ipm_backup: bool = option(
+        True, doc="hand a solve the interior point fails other than by the deadline (iteration cap, "
+        "numerical trouble: the badly scaled QPs of horizons under ~1.5 s) to OSQP with what is left of the "
+        "budget; off: such a step commands the certified fallback [-]")
     ipm_polish: bool = option(
         False, doc="hand the interior point's active set to the soft banded path's exact solve on the way "
         "(the answer is then exact to rounding, a few iterations earlier); off: on us06 at dt = 0.05 the "

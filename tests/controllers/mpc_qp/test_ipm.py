@@ -176,12 +176,15 @@ def test_iteration_cap_and_deadline_stop_the_method():
 
 @pytest.mark.parametrize("v0", [0.3, 1.0, 2.0, 4.0])
 @pytest.mark.parametrize("a0", [-0.5, -1.5, -2.5, -4.0])
-def test_speed_rows_relaxed_exactly_when_v_nonnegative_is_infeasible(v0, a0):
+@pytest.mark.parametrize("N, t_rem", [(50, 0.0), (5, 49.9)])
+def test_speed_rows_relaxed_exactly_when_v_nonnegative_is_infeasible(v0, a0, N, t_rem):
     # The plain QP (v_k >= 0) is infeasible exactly when the relaxation is applied; relaxed,
-    # the QP has a solution (the one the IPM finds).
-    ctrl = MpcQpController(_cfg())
+    # the QP has a solution (the one the IPM finds). N = 5 stretched to a far arrival has
+    # 12 s stages, on which a constant jerk recovers the deceleration more slowly than the
+    # continuous ramp (found in stress runs: infeasible QPs the relaxation missed).
+    ctrl = MpcQpController(_cfg(N))
     obs = Observation(0.0, v0, a0, 10.0, 0.0, 0.0)
-    plan = ctrl.plan(obs, t_rem=0.0)
+    plan = ctrl.plan(obs, t_rem=t_rem)
     step = ctrl.data
     P, A, q, lb, ub = _dense(step)
     L = ctrl.layout
@@ -191,8 +194,8 @@ def test_speed_rows_relaxed_exactly_when_v_nonnegative_is_infeasible(v0, a0):
     feasible_plain = _clarabel(P, A, q, plain_lb, ub) is not None
     assert feasible_plain == step.v_plain, (v0, a0)
     assert plan.ok
-    # Continuous-time check of the bound: v0 - a0^2 / (2 jerk limit) < 0 is necessary.
-    if not step.v_plain:
+    # Continuous-time check of the bound on the uniform grid: v0 - a0^2 / (2 jerk limit) < 0 is necessary.
+    if not step.v_plain and t_rem == 0.0:
         assert v0 - a0 * a0 / (2 * 2.5) < 0.0
 
 
@@ -238,3 +241,46 @@ def test_polished_closed_loop_matches_the_unpolished_one():
     assert runs[1][1].polished > 0 and runs[0][1].polished == 0
     assert np.abs(runs[1][0].jerk_cmd - runs[0][0].jerk_cmd).max() < 1e-5
     assert np.abs(runs[1][0].gap - runs[0][0].gap).max() < 1e-6
+
+
+@pytest.mark.parametrize("backup", [True, False])
+def test_a_solve_the_method_fails_is_handed_to_osqp(backup):
+    # N = 5 stretched to a far arrival (12 s stages) while braking below a_min: a badly scaled
+    # QP (terminal weights ~1e7 against jerk weights ~0.2) on which the interior point fails;
+    # with the backup OSQP answers it, at clarabel's optimum.
+    ctrl = MpcQpController(_cfg(5, ipm_backup=backup))
+    plan = ctrl.plan(Observation(0.0, 2.0, -4.0, 10.0, 0.0, 0.0), t_rem=49.9)
+    path = ctrl.paths["ipm"]
+    assert path.hits == 0
+    if not backup:
+        assert not plan.ok and plan.status.startswith("interior point")
+        return
+    assert plan.ok and plan.status == "solved" and path.handed_over == 1
+    P, A, q, lb, ub = _dense(ctrl.data)
+    x = _clarabel(P, A, q, lb, ub)
+    assert x is not None
+    z = np.concatenate([np.column_stack([plan.gap, plan.v, plan.a]).ravel(), plan.jerk])
+    ref = ctrl.data.z_ref[:z.size]
+    mine = np.zeros_like(x)
+    mine[:z.size] = z - ref
+    mine[z.size:] = x[z.size:]  # the slacks are not in the plan
+    cost = lambda v: 0.5 * v @ P @ v + q @ v  # noqa: E731
+    # OSQP's ADMM tolerance (its polish may not apply): 1.5e-6 relative measured.
+    assert abs(cost(mine) - cost(x)) <= 1e-5 * max(1.0, abs(cost(x)))
+    assert float(np.max(A @ mine - ub)) <= 1e-5 and float(np.max(lb - A @ mine)) <= 1e-5
+
+
+@pytest.mark.parametrize(("scenario", "dt"),
+                         [("leader_brake", "0.05"), ("leader_brake", "0.1"), ("sine_leader", "0.05")])
+def test_short_horizons_solve_every_step(scenario, dt):
+    # Horizons of 0.25-0.5 s (N = 5): before, 1-2 steps of each of these runs failed (interior
+    # point at its cap after a stalled warm start, or a QP infeasible on 12 s stages).
+    from mpc_acc.catalog import shipped_path
+    from mpc_acc.closedloop.scenario import load_scenario
+    from mpc_acc.closedloop.simulation import simulate
+
+    sc = load_scenario(shipped_path(scenario), ["controller.horizon=5", f"simulation.dt={dt}",
+                                                "controller.options.step_budget=0"])
+    r = simulate(sc, "mpc-qp")
+    assert r.solver["failures"] == 0 and r.solver["fallbacks"] == 0
+    assert r.metrics["collisions"] == 0

@@ -416,7 +416,7 @@ def test_closed_form_path_matches_qp_in_closed_loop(scenario):
     sc = load_scenario(shipped_path(scenario), ["simulation.duration=40"])
     runs = {}
     for fast in (1, 0):
-        cfg = replace(sc.config, options={"fast_path": fast})
+        cfg = replace(sc.config, options={"fast_path": fast, "step_budget": 0.0})  # no clock: deterministic
         ctrl = MpcQpController(cfg)
         seen: list[tuple[Observation, Plan]] = []
         step = ctrl.step

@@ -4,7 +4,11 @@ The banded interior-point method (:mod:`~mpc_acc.controllers.mpc_qp.ipm`),
 warm-started from the last solution advanced by one stage, with an iteration
 cap sized from its measured per-iteration cost and the step's deadline: a step
 ends in time by construction, and one that could not is reported as a deadline
-miss (the controller then commands its certified fallback).
+miss (the controller then commands its certified fallback). A solve that
+fails otherwise (iteration cap, numerical trouble: badly scaled QPs of horizons
+under ~1.5 s, where the terminal weights reach 1e5-5e7 against jerk weights of
+0.2) is handed to a backup, OSQP with what is left of the budget, when one is
+given (``ipm_backup``).
 """
 
 from __future__ import annotations
@@ -16,6 +20,7 @@ from typing import ClassVar
 from mpc_acc.controllers.mpc_qp.data import StepData
 from mpc_acc.controllers.mpc_qp.ipm import BandedIpm, FloatArray, IpmResult, Polish
 from mpc_acc.controllers.mpc_qp.paths.banded_soft import BandedSoftPath
+from mpc_acc.controllers.mpc_qp.paths.osqp import OsqpPath
 from mpc_acc.controllers.mpc_qp.solution import Solution, SolveStatus, Stage
 from mpc_acc.controllers.mpc_qp.warm import SolutionMemory
 
@@ -48,6 +53,9 @@ class IpmPath:
         Its exact solve of the active set the iterate shows, tried on the way
         (:data:`~mpc_acc.controllers.mpc_qp.ipm.POLISH_MU`): an accepted one is the
         QP's optimum to rounding, iterations before the interior point's tolerance.
+    backup : OsqpPath or None
+        Asked when the method fails other than by the deadline; its answer (or
+        failure) is the step's.
 
     Attributes
     ----------
@@ -59,17 +67,22 @@ class IpmPath:
         Iterations over all solves.
     polished : int
         Answers that the polish made exact.
+    handed_over : int
+        Failed solves handed to the backup.
     """
 
     stage: ClassVar[Stage] = Stage.MATRICES
     status: ClassVar[SolveStatus] = SolveStatus.IPM
 
     def __init__(self, step: StepData, memory: SolutionMemory, max_iter: int,
-                 calibration: StepData | None = None, polish: BandedSoftPath | None = None) -> None:
+                 calibration: StepData | None = None, polish: BandedSoftPath | None = None,
+                 backup: OsqpPath | None = None) -> None:
         self._memory = memory
         self._max_iter = max_iter
         self._soft = polish
+        self._backup = backup
         self.polished = 0
+        self.handed_over = 0
         self.ipm = BandedIpm(step.layout)
         if calibration is not None:
             c = calibration
@@ -107,10 +120,12 @@ class IpmPath:
         args = (step.Px, step.Ax, step.q, step.lbd, step.ubd)
         r = self.ipm.solve(*args, warm, max_iter=cap, deadline=deadline, polish=polish,
                            stall=WARM_ITER if warm is not None else 0)
-        if r.reason in ("stalled", "numerical") and warm is not None:
+        if r.reason in ("stalled", "numerical", "iteration cap") and warm is not None:
             # A warm start that stalls (one stress case of 2000: 200 iterations without
-            # converging, 17 cold): start again cold with what is left of the cap.
-            left = min(cap - r.iterations, self.cap(deadline))
+            # converging, 17 cold): start again cold, with the whole iteration cap that the
+            # time left allows (badly scaled QPs, such as N = 5 with terminal weights of 6e6,
+            # need 45 cold iterations: the rest of a cap of 60 after 20 warm ones failed).
+            left = self.cap(deadline)
             if left > 0:
                 used = r.iterations
                 r = self.ipm.solve(*args, None, max_iter=left, deadline=deadline, polish=polish)
@@ -119,6 +134,9 @@ class IpmPath:
         if not r.converged:
             status = SolveStatus.DEADLINE if (r.reason == "iteration cap" and cap < self._max_iter) else \
                 _STATUS.get(r.reason, SolveStatus.IPM_NUMERICAL)
+            if self._backup is not None and status is not SolveStatus.DEADLINE and time.perf_counter() < deadline:
+                self.handed_over += 1
+                return self._backup.try_solve(step)
             return Solution(status, False, None, None, None, r.iterations, time.perf_counter() - t0)
         self.hits += 1
         z = r.x + step.z_ref
