@@ -467,3 +467,28 @@ def test_ipopt_options_reach_ipopt() -> None:
     # The table is applied over the controller's own settings (here its max_iter = 100).
     plan = _ctrl("none", options={"ipopt": {"max_iter": 1}}).plan(OBS0)
     assert not plan.success and plan.status == NlpStatus.MAX_ITER and plan.iterations == 1
+
+
+def test_a_solve_out_of_the_budget_is_a_deadline_miss_not_a_failure():
+    # IPOPT's max_wall_time is half the step budget per call: with a budget of 1e-4 dt (5 us a
+    # call) no solve finishes; every step is then a deadline miss, commands the fallback (no
+    # NaN) and nothing counts as a solver failure. With the default budget the same run solves.
+    from mpc_acc.closedloop.leaders import PiecewiseAccelLeader
+    from mpc_acc.closedloop.scenario import Scenario
+    from mpc_acc.closedloop.simulation import simulate
+    from mpc_acc.controllers import make_controller
+
+    lim = PROFILES["jis-d0801"]
+    runs = {}
+    for budget in (1e-4, 1.0):
+        cfg = ControllerConfig(dt=0.1, horizon=20, limits=lim, options={"step_budget": budget})
+        ctrl = make_controller("mpc-nlp", cfg)
+        sc = Scenario(name="b", v0=20.0, a0=0.0, gap0=40.0, leader=PiecewiseAccelLeader(15.0, (0.0,), (0.0,)),
+                      duration=3.0, dt=0.1, limits=lim, controller="mpc-nlp", config=cfg)
+        runs[budget] = (simulate(sc, ctrl), ctrl)
+    r, ctrl = runs[1e-4]
+    assert ctrl.inner.deadline_misses == len(r.t) and ctrl.inner.failures == 0
+    assert r.solver["deadline_misses"] == len(r.t) and np.all(np.isfinite(r.jerk_cmd))
+    assert all(str(s).startswith(NlpStatus.WALL_TIME.value) for s in r.solver["statuses"])
+    r, ctrl = runs[1.0]
+    assert ctrl.inner.deadline_misses == 0 and ctrl.inner.failures == 0

@@ -10,6 +10,7 @@ while closing in (``dv > 0``) from outside the target headway (``L > 0``)::
     tk = stage_times(hs)                             # [0, cumsum(hs)] (mpc-nlp: t_end=T_h)
     post = tracked_stages(tk, t_rem)                 # stages ending at or after the arrival
     k_g, k_v, k_a = terminal_stiffness(T_h, gain)    # gain * (720/T^5, 192/T^3, 9/T)
+    floor = speed_floor(v, a, hs, a_max, jerk)       # None, or the relaxed v_k >= 0 bounds
 """
 
 from __future__ import annotations
@@ -19,8 +20,8 @@ import math
 import numpy as np
 import numpy.typing as npt
 
-__all__ = ["ARRIVAL_TOL", "horizon_length", "reaching_time", "stage_lengths", "stage_times", "terminal_stiffness",
-           "tracked_stages", "untracked_stages"]
+__all__ = ["ARRIVAL_TOL", "horizon_length", "reaching_time", "speed_floor", "stage_lengths", "stage_times",
+           "terminal_stiffness", "tracked_stages", "untracked_stages"]
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -136,3 +137,58 @@ def terminal_stiffness(T: float, gain: float = 1.0) -> tuple[float, float, float
     Evaluated as ``gain * 720 / T**5`` (gain first), as the controllers always did.
     """
     return gain * 720.0 / T**5, gain * 192.0 / T**3, gain * 9.0 / T
+
+
+def speed_floor(v0: float, a0: float, hs: FloatArray, a_max: float, jerk: float | FloatArray,
+                h_max: float | None = None) -> FloatArray | None:
+    """The relaxed lower bounds of the speed at the stage ends, or None when ``v_k >= 0`` is feasible.
+
+    The fastest speeds any plan of piecewise-constant jerk can reach at the stage
+    ends come from the largest jerk the limits allow, the acceleration rising to
+    ``max(a_max, a0)``. When one of them is negative (braking hard near a stop,
+    the jerk limit cannot undo the deceleration in time) ``v_k >= 0`` has no
+    solution and the bounds become ``min(0, v_k)``, which that plan meets.
+
+    Parameters
+    ----------
+    v0, a0 : float
+        Speed [m/s] and acceleration [m/s^2] at the start.
+    hs : ndarray
+        Stage lengths [s].
+    a_max : float
+        Acceleration limit [m/s^2].
+    jerk : float or ndarray
+        Jerk limit [m/s^3], constant or per stage.
+    h_max : float, optional
+        The longest stage, if known (default ``max(hs)``).
+
+    Returns
+    -------
+    ndarray or None
+        One bound per stage end.
+    """
+    if a0 >= 0.0:
+        return None
+    a_top = max(a_max, a0)
+    per_stage: FloatArray | None = None if isinstance(jerk, float) else jerk
+    jl_min, jl_max = (float(np.min(per_stage)), float(np.max(per_stage))) if per_stage is not None else \
+        (float(jerk), float(jerk))
+    # Even the slowest recovery of the deceleration, a continuous ramp at jl_min, ends above
+    # zero speed; the stage ends follow that ramp (jerk jl on every stage until a >= 0) when no
+    # stage is longer than a_top / jl. Longer stages (a horizon stretched to a far arrival: N = 5
+    # with 12 s stages) recover more slowly: then the stages decide.
+    if v0 - a0 * a0 / (2.0 * jl_min) >= 0.0 and (float(hs.max()) if h_max is None else h_max) * jl_max <= a_top:
+        return None
+    n = len(hs)
+    out = np.empty(n)
+    v, a = v0, a0
+    for k in range(n):
+        h = float(hs[k])
+        jl = jl_min if per_stage is None else float(per_stage[k])
+        u = min(jl, (a_top - a) / h)
+        v += a * h + 0.5 * u * h * h
+        a += u * h
+        out[k] = v
+    if float(out.min()) >= 0.0:
+        return None
+    return np.minimum(0.0, out)

@@ -89,6 +89,8 @@ class MpcNlpController(Controller):
         Steps on which the solver raised, failed or returned non-finite values.
     fallbacks : int
         Steps whose command came from a fallback.
+    deadline_misses : int
+        Steps whose solve ran out of the time budget (``step_budget``; not failures).
     retries : int
         Steps on which the warm-started solve failed and the cold retry was needed.
     last_plan : Plan or None
@@ -134,6 +136,7 @@ class MpcNlpController(Controller):
         """Forget the previous run: engagement, plans, leader memory, counters."""
         self.failures = 0
         self.fallbacks = 0
+        self.deadline_misses = 0
         self.retries = 0
         self.last_plan: Plan | None = None
         self._engagement.reset()
@@ -225,7 +228,10 @@ class MpcNlpController(Controller):
             "leader": leader.value,
         }
         if not plan.success:
-            self.failures += 1
+            if plan.status.startswith(NlpStatus.WALL_TIME.value):
+                self.deadline_misses += 1  # out of the step's budget: not a solver failure
+            else:
+                self.failures += 1
             cmd = self._fallback_cmd(eff, info, plan.status)
             return self._finish(obs, cmd)
         self.last_plan = plan

@@ -94,6 +94,13 @@ class MpcNlpOptions(Options):
         doc="uniform stages: the jerk over [0, dt] interpolated between stage means, or the first stage's")
     tol: float = option(1e-8, lo=0.0, hi=1e-2, lo_open=True, hi_open=True, doc="IPOPT's tol [-]")
     max_iter: int = option(100, lo=1, doc="IPOPT's max_iter [-]")
+    # IPOPT at max_iter took 0.6-1.5 s of CPU in one step (N = 400): without a limit one failed
+    # solve costs many control periods. mpc-nlp is not the real-time law (median 5-13 ms, p99
+    # 27-141 ms at N = 50): the default budget is the whole period, not mpc-qp's 20 %.
+    step_budget: float = option(
+        1.0, lo=0.0, hi=10.0, doc="time budget of a step as a fraction of dt: IPOPT's max_wall_time is half "
+        "of it for the warm call and half for a cold retry; a solve that runs out of it is a deadline miss "
+        "and the step commands the fallback; 0: no limit [-]")
     warm_multipliers: bool = option(True, doc="warm-start IPOPT's multipliers too, not only the primal point")
     ipopt: tuple[tuple[str, str | int | float], ...] = option(
         (), doc="extra IPOPT options (a table name -> value), applied over the controller's own")

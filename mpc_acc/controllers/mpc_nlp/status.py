@@ -36,6 +36,8 @@ class NlpStatus(StrEnum):
     """IPOPT stopped at its acceptable tolerances."""
     MAX_ITER = "Maximum_Iterations_Exceeded"
     """IPOPT hit ``max_iter``."""
+    WALL_TIME = "Maximum_WallTime_Exceeded"
+    """IPOPT ran out of ``max_wall_time`` (the step's budget)."""
     UNKNOWN = "unknown"
     """The solver reported no status."""
     OWN_STATE_NOT_FINITE = "own state not finite"

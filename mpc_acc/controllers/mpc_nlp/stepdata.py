@@ -18,6 +18,7 @@ import numpy.typing as npt
 from mpc_acc.controllers.base import ControllerConfig, Observation
 from mpc_acc.controllers.common.horizon import (
     horizon_length,
+    speed_floor,
     stage_lengths,
     stage_times,
     terminal_stiffness,
@@ -142,6 +143,12 @@ class StepData:
         lbx[2:nx:3] = lo
         ubx[2:nx:3] = hi
         lbx[1:nx:3] = 0.0  # v >= 0
+        # ... relaxed to the fastest speed reachable at each stage end when even that is negative
+        # (braking hard near a stop: the NLP had no solution, "Infeasible_Problem_Detected").
+        floor = speed_floor(float(obs.v), float(a0), np.diff(tk), lim.a_max, float(jmax)) \
+            if math.isfinite(jmax) else None
+        if floor is not None:
+            lbx[4:nx:3] = floor
         if self.nlp.jerk_is_bound and math.isfinite(jmax):
             lbx[nx : nx + n] = -jmax
             ubx[nx : nx + n] = jmax

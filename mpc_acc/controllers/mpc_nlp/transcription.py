@@ -242,7 +242,9 @@ class NlpTranscription:
         self.lbg = np.array(lbg)
         self.ubg = np.array(ubg)
         nlp = {"x": w, "p": par, "f": cost, "g": ca.vertcat(*g)}
-        base = {**_IPOPT_BASE, "tol": o.tol, "max_iter": o.max_iter, **o.ipopt_options}
+        # The step's time budget: half of it for the warm call, half for a cold retry.
+        wall = {"max_wall_time": 0.5 * o.step_budget * config.dt} if o.step_budget > 0.0 else {}
+        base = {**_IPOPT_BASE, "tol": o.tol, "max_iter": o.max_iter, **wall, **o.ipopt_options}
         warm = {**base, **_IPOPT_WARM}
         self.solver_cold: Any = ca.nlpsol("mpc_nlp_cold", "ipopt", nlp, {"print_time": False, "ipopt": base})
         self.solver_warm: Any = ca.nlpsol("mpc_nlp_warm", "ipopt", nlp, {"print_time": False, "ipopt": warm})

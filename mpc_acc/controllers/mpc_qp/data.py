@@ -39,6 +39,7 @@ from mpc_acc.approach.headway import Headway
 from mpc_acc.controllers.base import ControllerConfig
 from mpc_acc.controllers.common.horizon import (
     horizon_length,
+    speed_floor,
     stage_lengths,
     stage_times,
     terminal_stiffness,
@@ -278,31 +279,8 @@ class StepData:
         near a stop) ``v_k >= 0`` has no solution and the bounds become ``min(0, v_k)``,
         which that plan meets; otherwise the plain bounds stay. Needs the grid only.
         """
-        v0, a0 = self.v0, self.a0
-        if a0 >= 0.0:
-            return None
-        hs = self.hs
-        a_top = max(self.a_max, a0)
-        jl_min, jl_max = (self.jl0, self.jl0) if jerk_limits is None else \
-            (float(np.min(jerk_limits)), float(np.max(jerk_limits)))
-        # Even the slowest recovery of the deceleration, a continuous ramp at jl_min, ends above
-        # zero speed; the stage ends follow that ramp (jerk jl on every stage until a >= 0) when
-        # no stage is longer than a_top / jl. Longer stages (a horizon stretched to a far
-        # arrival: N = 5 with 12 s stages) recover more slowly: then the stages decide.
-        if v0 - a0 * a0 / (2.0 * jl_min) >= 0.0 and (self.dt if self.uniform else float(hs.max())) * jl_max <= a_top:
-            return None
-        out = np.empty(self.N)
-        v, a = v0, a0
-        for k in range(self.N):
-            h = float(hs[k])
-            jl = self.jl0 if jerk_limits is None else float(jerk_limits[k])
-            u = min(jl, (a_top - a) / h)
-            v += a * h + 0.5 * u * h * h
-            a += u * h
-            out[k] = v
-        if float(out.min()) >= 0.0:
-            return None
-        return np.minimum(0.0, out)
+        return speed_floor(self.v0, self.a0, self.hs, self.a_max, self.jl0 if jerk_limits is None else jerk_limits,
+                           self.dt if self.uniform else None)
 
     def _matrices(self) -> None:
         """P and A values and the bounds in deviation coordinates (``Stage.MATRICES``)."""
