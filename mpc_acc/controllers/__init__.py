@@ -3,7 +3,7 @@
 ========== =====================================================================
 name       what
 ========== =====================================================================
-minjerk    the analytic quintic of Eq. 14 replanned every step
+minjerk    the minimum-jerk driver model: Eq. 14's approach, minimum-jerk following
 mpc-qp     receding-horizon minimum-jerk QP (OSQP directly, or any qpsolvers backend)
 mpc-nlp    the same problem with the exact Eq. 12 headway, CasADi + IPOPT
 gm         GM car following (Gazis, Herman, Rothery 1961), Eq. 1
@@ -46,7 +46,7 @@ REGISTRY: dict[str, str] = {
 """Controller name -> ``module:class`` (imported on first use)."""
 
 DESCRIPTIONS: dict[str, str] = {
-    "minjerk": "the analytic quintic of Eq. 14 replanned every step",
+    "minjerk": "the minimum-jerk driver model: Eq. 14's approach, minimum-jerk following",
     "mpc-qp": "receding-horizon minimum-jerk QP (OSQP directly, or any qpsolvers backend); shielded",
     "mpc-nlp": "the same problem with the exact Eq. 12 headway, CasADi + IPOPT; shielded",
     "gm": "GM car following (Gazis, Herman, Rothery 1961), Eq. 1",

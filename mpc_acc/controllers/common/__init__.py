@@ -6,7 +6,7 @@ module              concept                                        used by
 :mod:`.headway`     the Eq. 12 headway ``S`` (three forms)         every law, ``ControllerConfig.headway``
 :mod:`.prediction`  the leader's predicted motion                  mpc-qp, mpc-nlp, minjerk, do-mpc
 :mod:`.horizon`     reaching time, stage grid, terminal stiffness  mpc-qp, mpc-nlp, minjerk, do-mpc
-:mod:`.engagement`  when an approach (re)engages                   mpc-nlp, minjerk (mpc-qp: the same rule inline)
+:mod:`.engagement`  when an approach (re)engages                   mpc-nlp (mpc-qp: the same rule inline)
 :mod:`.memory`      the missing-leader memory, ``LeaderStatus``    mpc-qp, mpc-nlp
 :mod:`.commands`    the clip and the braking law                   mpc-qp, mpc-nlp, minjerk, do-mpc, the shield
 ==================  =============================================  ===============================================

@@ -21,11 +21,8 @@ mpc-qp
 mpc-nlp
     ``engage_dv = replan_dv = engage_dv`` (0.5 m/s), ``t_max = t_arrival_max``
     (60 s), ``drop_inside``.
-minjerk
-    ``engage_dv = replan_dv = 1e-9`` m/s, ``t_max = inf`` (it caps the horizon
-    instead), not ``after_arrival``; it also drops its arrival when the leader
-    leaves the prediction made at engagement
-    (:mod:`~mpc_acc.controllers.drivers.minjerk`).
+minjerk no longer uses this rule: it re-engages on any departure from its plan
+(:mod:`~mpc_acc.controllers.drivers.minjerk`). ``after_arrival = False`` was its setting.
 """
 
 from __future__ import annotations
@@ -62,11 +59,11 @@ class Engagement:
         the target headway (``L <= 0``): it was planned for a leader that has
         since braked or been replaced by a cut-in (mpc-nlp).
     after_arrival : bool, optional
-        Fixed arrival: once it has passed a new approach may engage (minjerk:
-        no, it regulates until its arrival is dropped).
+        Fixed arrival: once it has passed a new approach may engage (False:
+        regulate until the law drops its arrival).
     remaining : {"arrival", "reach"}, optional
         Replanning: the remaining time is ``t_arrival - t`` (mpc-qp; one
-        rounding more) or the reaching time itself (mpc-nlp, minjerk).
+        rounding more) or the reaching time itself (mpc-nlp).
 
     Attributes
     ----------
