@@ -1,30 +1,49 @@
 """The ``mpc-acc`` command line.
 
-Exit status: 0 success; 2 bad input (a one-line message, no traceback);
-3 the solver did not converge or a verification failed (the result is still
-printed); 130 interrupted. ``mpc-acc bench`` exits with 1 when a behaviour
-check against do-mpc failed (the report is still written).
+Exit status: 0 success; 2 bad input or an output that cannot be written (a
+one-line message, no traceback); 3 the solver did not converge, a
+verification failed, ``simulate``'s controller failed on more than
+:data:`~mpc_acc.closedloop.result.MAX_FAILURE_SHARE` (1 %) of its steps (the
+result is still printed), or a run stopped on a non-finite state; 130
+interrupted (SIGINT), 143 terminated (SIGTERM; output files are the previous
+ones or complete). ``mpc-acc bench`` exits with 1 when a behaviour check
+against do-mpc failed (the report is still written).
+
+With ``--json`` stdout carries the JSON object only: anything else written to
+it while the command runs (a solver library's own messages) goes to stderr.
 """
 
 from __future__ import annotations
 
 import argparse
+import contextlib
+import ctypes
+import io
 import os
+import signal
 import sys
+import threading
 import time
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
 from typing import Any
 
 import numpy as np
 
 from mpc_acc.errors import InputError, MpcAccError
-from mpc_acc.io import dumps_json, write_csv
+from mpc_acc.io import check_output_path, dumps_json, write_csv
 
 __all__ = ["build_parser", "main"]
 
 EXIT_OK = 0
 EXIT_INPUT = 2
 EXIT_SOLVER = 3
+EXIT_INTERRUPTED = 130
+EXIT_TERMINATED = 128 + signal.SIGTERM
+
+_EPILOG = ("exit status: 0 success; 2 bad input or an output that cannot be written; 3 a solver that did "
+           "not converge, a failed verification, simulate's controller failing on more than 1 % of its steps "
+           "(the result is still printed), or a run stopped on a non-finite state; 130 interrupted; "
+           "143 terminated")
 
 
 class _Parser(argparse.ArgumentParser):
@@ -34,7 +53,7 @@ class _Parser(argparse.ArgumentParser):
 
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser (exposed for documentation and tests)."""
-    p = _Parser(prog="mpc-acc", description="Minimum-jerk adaptive cruise control.")
+    p = _Parser(prog="mpc-acc", description="Minimum-jerk adaptive cruise control.", epilog=_EPILOG)
     sub = p.add_subparsers(dest="command", required=True, parser_class=_Parser)
 
     s = sub.add_parser("solve", help="solve one approach problem")
@@ -57,7 +76,10 @@ def build_parser() -> argparse.ArgumentParser:
     v.add_argument("files", nargs="*", help="problem files or names (default: the shipped approach problems)")
     v.add_argument("--set", dest="overrides", action="append", default=[], metavar="SECTION.FIELD=VALUE")
     v.add_argument("--json", action="store_true", help="print one JSON object")
-    m = sub.add_parser("simulate", help="run a closed-loop scenario")
+    m = sub.add_parser("simulate", help="run a closed-loop scenario", epilog=(
+        "exit status: 0 success; 2 bad input; 3 the controller's solver failed on more than 1 % of the steps "
+        "(each failed step commands the certified fallback; the result is still printed) or the run stopped "
+        "on a non-finite leader or follower state"))
     m.add_argument("file", help="scenario file (TOML) or the name of a shipped one (mpc-acc list)")
     m.add_argument("--controller", help="registry name (default: the file's [controller] name)")
     m.add_argument("--set", dest="overrides", action="append", default=[], metavar="SECTION.FIELD=VALUE")
@@ -90,9 +112,9 @@ def _cmd_bench(args: argparse.Namespace) -> int:
 def _cmd_reproduce(args: argparse.Namespace) -> int:
     from mpc_acc.tools.reproduce import reproduce
 
-    if not (0.0 < args.dt <= 0.1):
-        raise InputError(f"--dt = {args.dt} out of range (allowed: (0, 0.1] s)")
-    rep = reproduce(args.out, dt=args.dt)
+    if not (1e-3 <= args.dt <= 0.1):
+        raise InputError(f"--dt = {args.dt} out of range (allowed: [0.001, 0.1] s)")
+    rep = reproduce(_output_dir(args.out), dt=args.dt)
     if args.json:
         print(dumps_json(rep))
     else:
@@ -113,6 +135,7 @@ def _progress_bar(enabled: bool, total: int) -> Any:
 
 
 def _cmd_simulate(args: argparse.Namespace) -> int:
+    from mpc_acc.closedloop.result import MAX_FAILURE_SHARE
     from mpc_acc.closedloop.scenario import load_scenario
     from mpc_acc.closedloop.simulation import simulate
     from mpc_acc.tools.plotting import plot_run
@@ -121,6 +144,7 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
     if args.controller:
         overrides.append(f"controller.name={args.controller}")
     sc = load_scenario(args.file, overrides)
+    _check_outputs(args)
     bar = _progress_bar(not args.json and not args.no_progress and sc.steps > 300, sc.steps)
 
     def progress(k: int, n: int) -> None:
@@ -132,9 +156,9 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
     finally:
         if bar is not None:
             bar.close()
-    if args.csv:
+    if args.csv is not None:
         write_csv(args.csv, res.columns())
-    if args.plot:
+    if args.plot is not None:
         plot_run([res], args.plot)
     summary = res.summary()
     if args.json:
@@ -155,6 +179,10 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
         budget = sv["step_budget_s"]
         if budget is not None:
             print(f"  steps over the {budget * 1e3:.3g} ms budget: {sv['over_budget_steps']} of {sv['steps']}")
+    if not res.solver_ok:
+        print(f"mpc-acc: the solver failed on {res.solver['failures']} of {res.solver['steps']} steps (more than "
+              f"{MAX_FAILURE_SHARE:.0%}; each commanded the certified fallback)", file=sys.stderr)
+        return EXIT_SOLVER
     return EXIT_OK
 
 
@@ -172,6 +200,7 @@ def _cmd_solve(args: argparse.Namespace) -> int:
     if not 2 <= args.samples <= 1_000_000:
         raise InputError(f"--samples = {args.samples} out of range (allowed: integer in [2, 1000000])")
     ap = load_approach(args.file, args.overrides)
+    _check_outputs(args)
     out: dict[str, Any] = {"method": args.method, "problem": ap.name, "limits": ap.limits.name}
     if args.method == "closed-form":
         if args.free_tf is not None:
@@ -203,9 +232,9 @@ def _cmd_solve(args: argparse.Namespace) -> int:
     viol = limit_violations(traj, ap.limits)
     out["limits_ok"] = viol.pop("ok")
     out["limit_excess"] = viol
-    if args.csv:
+    if args.csv is not None:
         write_csv(args.csv, traj.columns())
-    if args.plot:
+    if args.plot is not None:
         target = ap.target_state(out["tf"])
         xl, _, _ = ap.leader_state(out["tf"])
         plot_approach([(args.method, traj)], ap.limits, args.plot, target_gap=xl - target[0],
@@ -287,23 +316,110 @@ def _cmd_verify(args: argparse.Namespace) -> int:
     return EXIT_OK if rep["passed"] else EXIT_SOLVER
 
 
+def _check_outputs(args: argparse.Namespace) -> None:
+    """Refuse a bad ``--csv`` or ``--plot`` path before the run, not after it."""
+    for option in ("csv", "plot"):
+        value = getattr(args, option, None)
+        if value is not None:
+            check_output_path(value, f"--{option}")
+
+
+def _output_dir(value: str) -> str:
+    """The ``reproduce --out`` folder, created; refused in one line when it cannot be."""
+    from mpc_acc.errors import OutputError
+
+    if value == "":
+        raise OutputError("--out '': empty folder name (allowed: a folder)")
+    try:
+        os.makedirs(value, exist_ok=True)
+    except FileExistsError:
+        raise OutputError(f"--out {value}: exists and is not a folder (allowed: a folder)") from None
+    except OSError as exc:
+        raise OutputError(f"--out {value}: cannot create the folder: {exc.strerror}") from None
+    return value
+
+
+class _Terminated(KeyboardInterrupt):
+    """SIGTERM, raised as an interruption so that every ``finally`` runs (atomic writes remove their temporaries)."""
+
+
+def _on_sigterm(signum: int, frame: object) -> None:
+    raise _Terminated
+
+
+@contextlib.contextmanager
+def _signals() -> Iterator[None]:
+    """SIGTERM interrupts like SIGINT; SIGXFSZ is ignored, so a write beyond a file-size limit fails with EFBIG.
+
+    The previous handlers come back afterwards (``main`` may run inside a test or
+    a fuzzer). Handlers can only be set from the main thread; elsewhere nothing changes.
+    """
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    old_term = signal.signal(signal.SIGTERM, _on_sigterm)
+    xfsz = getattr(signal, "SIGXFSZ", None)
+    old_xfsz = signal.signal(xfsz, signal.SIG_IGN) if xfsz is not None else None
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, old_term)
+        if xfsz is not None:
+            signal.signal(xfsz, old_xfsz)
+
+
+def _flush_c_stdio() -> None:
+    """Flush the C library's stdio buffers (a solver's printf waits there until the process ends)."""
+    try:
+        ctypes.CDLL(None).fflush(None)
+    except (OSError, AttributeError):  # pragma: no cover - no C library to ask
+        pass
+
+
+@contextlib.contextmanager
+def _json_only_stdout(enabled: bool) -> Iterator[None]:
+    """While a ``--json`` command runs, stdout carries nothing but what the command prints.
+
+    Python's ``print`` is held back and written once the command ends; file
+    descriptor 1, where C libraries (OSQP, IPOPT) write, goes to stderr meanwhile.
+    """
+    if not enabled:
+        yield
+        return
+    real = sys.stdout
+    held = io.StringIO()
+    saved = -1
+    try:
+        real.flush()
+        saved = os.dup(1)
+        os.dup2(2, 1)
+    except (OSError, ValueError):  # no fd 1 or 2 (a closed stdout): nothing to protect at the C level
+        if saved >= 0:
+            os.close(saved)
+        saved = -1
+    try:
+        with contextlib.redirect_stdout(held):
+            yield
+    finally:
+        _flush_c_stdio()
+        if saved >= 0:
+            os.dup2(saved, 1)
+            os.close(saved)
+        real.write(held.getvalue())
+        real.flush()
+
+
+_COMMANDS = {"solve": _cmd_solve, "verify": _cmd_verify, "simulate": _cmd_simulate, "list": _cmd_list,
+             "reproduce": _cmd_reproduce, "bench": _cmd_bench}
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Run the command line; returns the exit status."""
     parser = build_parser()
     args = parser.parse_args(argv)
     try:
-        if args.command == "solve":
-            return _cmd_solve(args)
-        if args.command == "verify":
-            return _cmd_verify(args)
-        if args.command == "simulate":
-            return _cmd_simulate(args)
-        if args.command == "list":
-            return _cmd_list(args)
-        if args.command == "reproduce":
-            return _cmd_reproduce(args)
-        if args.command == "bench":
-            return _cmd_bench(args)
+        with _signals(), _json_only_stdout(bool(getattr(args, "json", False))):
+            return _COMMANDS[args.command](args)
     except InputError as exc:
         print(f"mpc-acc: error: {exc}", file=sys.stderr)
         return EXIT_INPUT
@@ -315,11 +431,10 @@ def main(argv: Sequence[str] | None = None) -> int:
         # when Python flushes stdout at exit.
         os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
         return EXIT_OK
-    except KeyboardInterrupt:
-        print("mpc-acc: interrupted; output files are either the previous ones or complete", file=sys.stderr)
-        return 130
-    parser.error(f"unknown command {args.command}")  # pragma: no cover
-    return EXIT_INPUT  # pragma: no cover
+    except KeyboardInterrupt as exc:
+        what = "terminated" if isinstance(exc, _Terminated) else "interrupted"
+        print(f"mpc-acc: {what}; output files are either the previous ones or complete", file=sys.stderr)
+        return EXIT_TERMINATED if isinstance(exc, _Terminated) else EXIT_INTERRUPTED
 
 
 if __name__ == "__main__":  # pragma: no cover

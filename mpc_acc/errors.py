@@ -14,10 +14,25 @@ __all__ = [
     "InputError",
     "MpcAccError",
     "OptionError",
+    "OutputError",
     "ParameterError",
     "ProblemError",
+    "RunError",
     "SolverError",
+    "shorten",
 ]
+
+_VALUE_CHARS = 60
+"""Longest shown form of a refused value: a megabyte-long string stays a one-line message."""
+
+
+def shorten(text: str) -> str:
+    """``text`` cut to a length fit for a one-line message (the length is then said)."""
+    return text if len(text) <= _VALUE_CHARS else f"{text[:_VALUE_CHARS]}... ({len(text)} characters)"
+
+
+def _shown(value: Any) -> str:
+    return shorten(repr(value))
 
 
 class MpcAccError(Exception):
@@ -26,6 +41,10 @@ class MpcAccError(Exception):
 
 class InputError(MpcAccError, ValueError):
     """Bad user input: a file that cannot be read, a malformed option."""
+
+
+class OutputError(InputError):
+    """An output file that cannot be written: a bad path, or the system refused the write."""
 
 
 class ProblemError(InputError):
@@ -60,11 +79,11 @@ class ProblemError(InputError):
         self.reason = reason
         where = f"{source}: " if source else ""
         if reason is not None:
-            msg = f"{where}{field} = {value!r}: {reason} (allowed: {allowed})"
+            msg = f"{where}{field} = {_shown(value)}: {reason} (allowed: {allowed})"
         elif value is None:
             msg = f"{where}missing field {field} (allowed: {allowed})"
         else:
-            msg = f"{where}{field} = {value!r} is out of range (allowed: {allowed})"
+            msg = f"{where}{field} = {_shown(value)} is out of range (allowed: {allowed})"
         super().__init__(msg)
 
 
@@ -74,6 +93,10 @@ class ParameterError(InputError):
 
 class SolverError(MpcAccError, RuntimeError):
     """A numerical solver failed in a way the caller must handle."""
+
+
+class RunError(MpcAccError, RuntimeError):
+    """A closed-loop run that cannot go on: a vehicle's state became non-finite."""
 
 
 class OptionError(ProblemError, ParameterError):

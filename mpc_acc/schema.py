@@ -15,9 +15,14 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from mpc_acc.errors import InputError, ProblemError
+from mpc_acc.errors import InputError, ProblemError, shorten
+from mpc_acc.io import read_input
 
-__all__ = ["Field", "Schema", "apply_overrides", "parse_override", "read_toml", "validate"]
+__all__ = ["TOML_MAX_BYTES", "Field", "Schema", "apply_overrides", "parse_override", "read_toml", "validate"]
+
+TOML_MAX_BYTES = 1_000_000
+"""Largest problem or scenario file read [bytes]: a problem is a few dozen lines (the shipped ones are
+under 1 kB), so a megabyte is a thousand times any real one and still reads in milliseconds."""
 
 _MISSING: Any = object()
 
@@ -41,6 +46,10 @@ class Field:
         Value used when the field is absent; absent and no default = required.
     choices : tuple of str
         Allowed strings (empty = any).
+    min_nonzero : float
+        Smallest magnitude of a value other than 0 (0: no such bound), for a
+        quantity that is either absent (0) or physical (an actuator lag of
+        5e-324 s is neither).
     """
 
     kind: str = "float"
@@ -51,6 +60,7 @@ class Field:
     unit: str = ""
     default: Any = _MISSING
     choices: tuple[str, ...] = ()
+    min_nonzero: float = 0.0
 
     @property
     def required(self) -> bool:
@@ -71,6 +81,8 @@ class Field:
         hi_b = ")" if self.hi_open else "]"
         lo = "-inf" if self.lo == -math.inf else f"{self.lo:g}"
         hi = "inf" if self.hi == math.inf else f"{self.hi:g}"
+        if self.min_nonzero > 0.0:
+            return f"0 or {what} in [{self.min_nonzero:g}, {hi}{hi_b}{unit}"
         return f"{what} in {lo_b}{lo}, {hi}{hi_b}{unit}"
 
     def check(self, name: str, value: Any, source: str | None) -> Any:
@@ -98,7 +110,7 @@ class Field:
             raise ProblemError(name, value, self.allowed(), source, reason="not finite")
         below = x <= self.lo if self.lo_open else x < self.lo
         above = x >= self.hi if self.hi_open else x > self.hi
-        if below or above:
+        if below or above or (x != 0.0 and abs(x) < self.min_nonzero):
             raise ProblemError(name, value, self.allowed(), source)
         return int(x) if self.kind == "int" else x
 
@@ -107,16 +119,13 @@ Schema = Mapping[str, Mapping[str, Field]]
 
 
 def read_toml(path: str | Path) -> dict[str, Any]:
-    """Read a TOML file, turning every failure into a one-line :class:`InputError`."""
+    """Read a TOML file, turning every failure into a one-line :class:`InputError`.
+
+    Only a regular file of at most :data:`TOML_MAX_BYTES` is read
+    (:func:`mpc_acc.io.read_input`); nesting too deep for the parser is refused.
+    """
     p = Path(path)
-    try:
-        raw = p.read_bytes()
-    except FileNotFoundError:
-        raise InputError(f"{p}: no such file") from None
-    except IsADirectoryError:
-        raise InputError(f"{p}: is a directory, expected a TOML file") from None
-    except OSError as exc:
-        raise InputError(f"{p}: cannot read: {exc.strerror}") from None
+    raw = read_input(p, TOML_MAX_BYTES, "a TOML problem file")
     try:
         text = raw.decode("utf-8")
     except UnicodeDecodeError as exc:
@@ -128,6 +137,8 @@ def read_toml(path: str | Path) -> dict[str, Any]:
     except tomllib.TOMLDecodeError as exc:
         msg = str(exc).splitlines()[0] if str(exc) else "invalid TOML"
         raise InputError(f"{p}: malformed TOML: {msg}") from None
+    except RecursionError:
+        raise InputError(f"{p}: arrays or tables nested too deeply for a problem file") from None
 
 
 def parse_override(text: str) -> tuple[str, str, Any]:
@@ -137,7 +148,7 @@ def parse_override(text: str) -> tuple[str, str, Any]:
     The field may itself be dotted (``controller.options.w_u=2`` gives field
     ``options.w_u``) for a field of kind ``"table"``.
     """
-    src = f"--set {text}"
+    src = f"--set {shorten(text)}"
     key, sep, value = text.partition("=")
     key = key.strip()
     section, dot, field = key.partition(".")
@@ -150,6 +161,8 @@ def parse_override(text: str) -> tuple[str, str, Any]:
         parsed: Any = tomllib.loads(f"v = {value}")["v"]
     except tomllib.TOMLDecodeError:
         parsed = value
+    except RecursionError:
+        raise InputError(f"{src}: value nested too deeply") from None
     return section, field, parsed
 
 
@@ -174,8 +187,9 @@ def apply_overrides(
         ``driver.tf``): setting one removes its partner.
     """
     out = {k: dict(v) if isinstance(v, dict) else v for k, v in data.items()}
-    for item in overrides:
-        section, field, value = parse_override(item)
+    for given in overrides:
+        section, field, value = parse_override(given)
+        item = shorten(given)
         field, _, sub = field.partition(".")
         if section not in schema:
             raise InputError(
@@ -222,17 +236,17 @@ def validate(
     for key, value in data.items():
         if key not in schema:
             raise InputError(
-                f"{source}: unknown section [{key}] (known: {', '.join(schema)})"
+                f"{source}: unknown section [{shorten(key)}] (known: {', '.join(schema)})"
             )
         if not isinstance(value, dict):
-            raise InputError(f"{source}: '{key}' must be a table [{key}], got {value!r}")
+            raise InputError(f"{source}: '{key}' must be a table [{key}], got {shorten(repr(value))}")
     out: dict[str, dict[str, Any]] = {}
     for section, fields in schema.items():
         given = data.get(section, {})
         for key in given:
             if key not in fields:
                 raise InputError(
-                    f"{source}: unknown field {section}.{key} "
+                    f"{source}: unknown field {section}.{shorten(key)} "
                     f"(known in [{section}]: {', '.join(fields)})"
                 )
         sec: dict[str, Any] = {}

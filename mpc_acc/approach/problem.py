@@ -17,7 +17,7 @@ from typing import Any
 
 from mpc_acc.approach.headway import target_headway
 from mpc_acc.catalog import resolve
-from mpc_acc.constants import MAX_ACCEL, MAX_DECEL, MAX_SPEED
+from mpc_acc.constants import MAX_ACCEL, MAX_DECEL, MAX_SPEED, MIN_DECEL, MIN_GAP, MIN_P, MIN_TF
 from mpc_acc.errors import ProblemError
 from mpc_acc.limits import PROFILES, LimitProfile, get_profile
 from mpc_acc.schema import Field, Schema, apply_overrides, read_toml, validate
@@ -34,6 +34,15 @@ __all__ = [
 DEFAULT_DECEL = 6.0
 """Default maximum deceleration d = d_l [m/s^2]; equal values cancel in Eq. 12."""
 
+MAX_GAP = 10_000.0
+"""Largest initial headway [m] (far beyond any sensor's range)."""
+
+MAX_P = 50.0
+"""Largest reaching-time factor p."""
+
+MAX_TF = 3600.0
+"""Longest reaching time [s], given or from tf = p L / dv (the quintic's coefficients shrink as 1 / tf^5)."""
+
 
 APPROACH_SCHEMA: Schema = {
     "problem": {
@@ -45,17 +54,17 @@ APPROACH_SCHEMA: Schema = {
         "accel": Field(lo=-MAX_DECEL, hi=MAX_ACCEL, unit="m/s^2", default=0.0),
     },
     "leader": {
-        "gap": Field(lo=0.0, hi=10_000.0, lo_open=True, unit="m"),
+        "gap": Field(lo=MIN_GAP, hi=MAX_GAP, unit="m"),
         "speed": Field(lo=0.0, hi=MAX_SPEED, unit="m/s"),
         "accel": Field(lo=-MAX_DECEL, hi=MAX_ACCEL, unit="m/s^2", default=0.0),
     },
     "driver": {
         "P": Field(lo=0.0, hi=100.0, unit="m"),
         "tau_d": Field(lo=0.0, hi=10.0, unit="s"),
-        "d": Field(lo=0.0, hi=MAX_DECEL, lo_open=True, unit="m/s^2", default=DEFAULT_DECEL),
-        "d_l": Field(lo=0.0, hi=MAX_DECEL, lo_open=True, unit="m/s^2", default=DEFAULT_DECEL),
-        "p": Field(lo=0.0, hi=50.0, lo_open=True, default=None),
-        "tf": Field(lo=0.0, hi=3600.0, lo_open=True, unit="s", default=None),
+        "d": Field(lo=MIN_DECEL, hi=MAX_DECEL, unit="m/s^2", default=DEFAULT_DECEL),
+        "d_l": Field(lo=MIN_DECEL, hi=MAX_DECEL, unit="m/s^2", default=DEFAULT_DECEL),
+        "p": Field(lo=MIN_P, hi=MAX_P, default=None),
+        "tf": Field(lo=MIN_TF, hi=MAX_TF, unit="s", default=None),
     },
     "limits": {
         "profile": Field("str", choices=tuple(sorted(PROFILES)), default="jis-d0801"),
@@ -140,6 +149,13 @@ class Approach:
                     f"> leader.speed = {self.v_l0:g} m/s when driver.p is used (or give driver.tf)",
                     src, reason="tf = p L / dv needs a follower faster than the leader",
                 )
+        if not MIN_TF <= self.tf <= MAX_TF:  # from p, tf also depends on L and dv, either of which may be tiny
+            if self.p is None:
+                raise ProblemError("driver.tf", self.tf_given, f"[{MIN_TF:g}, {MAX_TF:g}] s", src)
+            raise ProblemError(
+                "driver.p", self.p, f"tf = p L / dv in [{MIN_TF:g}, {MAX_TF:g}] s (here L = {self.L:g} m, "
+                f"dv = {self.dv:g} m/s)", src, reason=f"gives tf = {self.tf:g} s",
+            )
         if self.a_l0 < 0.0 and self.v_l0 + self.a_l0 * self.tf < 0.0:
             t_stop = self.v_l0 / -self.a_l0
             raise ProblemError(

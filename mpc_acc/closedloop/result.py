@@ -12,9 +12,19 @@ from mpc_acc.approach.headway import target_headway
 from mpc_acc.closedloop.scenario import Scenario
 from mpc_acc.controllers.base import ControllerConfig
 
-__all__ = ["SimResult", "proper_headway"]
+__all__ = ["MAX_FAILURE_SHARE", "SimResult", "proper_headway"]
 
 FloatArray = npt.NDArray[np.float64]
+
+MAX_FAILURE_SHARE = 0.01
+"""Largest share of a run's steps on which the controller's solver may fail for the run to count as its own.
+
+A failed step is handled (the controller commands its certified fallback: the
+last plan shifted, or the bounded braking law), so a few are not an error; but
+beyond 1 % the run shows the fallback more than the controller, and
+``mpc-acc simulate`` exits with status 3 (inside the envelope the aim is at most
+1 failure in 10^4 steps for mpc-qp). Deadline misses are not failures: the
+solver was stopped on time, by design."""
 
 
 def proper_headway(config: ControllerConfig, v: FloatArray, v_l: FloatArray) -> FloatArray:
@@ -61,9 +71,9 @@ class SimResult:
     step_time : ndarray
         Wall time of each controller step [s].
     modes : tuple of str
-        Controller mode at each step.
+        Controller mode at each step (a collision's sample, the arrays' last, has none).
     collision : bool
-        Whether the gap reached zero (the run stops there).
+        Whether the gap reached zero (the run stops there; that sample is the arrays' last).
     collision_time : float or None
         When it did [s].
     metrics : dict
@@ -119,16 +129,30 @@ class SimResult:
         Returns
         -------
         dict
-            ``scenario``, ``controller``, ``steps``, ``dt`` [s], ``duration`` [s],
-            ``collision``, ``collision_time`` [s], ``metrics``, ``solver``, ``notes``
+            ``scenario``, ``controller``, ``steps`` (controller steps; a collision's
+            sample is one more), ``dt`` [s], ``duration`` [s],
+            ``collision``, ``collision_time`` [s], ``metrics``, ``solver``, ``solver_ok``
+            (:attr:`solver_ok`), ``notes``
             (not the arrays: :meth:`columns` has those).
         """
         return {
-            "scenario": self.scenario.name, "controller": self.controller, "steps": int(self.t.size),
-            "dt": self.scenario.dt, "duration": float(self.t[-1] + self.scenario.dt) if self.t.size else 0.0,
+            "scenario": self.scenario.name, "controller": self.controller, "steps": len(self.modes),
+            "dt": self.scenario.dt, "duration": self._duration(),
             "collision": self.collision, "collision_time": self.collision_time,
-            "metrics": self.metrics, "solver": self.solver, "notes": list(self.notes),
+            "metrics": self.metrics, "solver": self.solver, "solver_ok": self.solver_ok, "notes": list(self.notes),
         }
+
+    @property
+    def solver_ok(self) -> bool:
+        """Whether the solver failed on at most :data:`MAX_FAILURE_SHARE` of the steps."""
+        steps = int(self.solver.get("steps", 0))
+        return int(self.solver.get("failures", 0)) <= MAX_FAILURE_SHARE * steps
+
+    def _duration(self) -> float:
+        """How long the run lasted [s]: to the collision, or to the end of the last step."""
+        if self.collision_time is not None:
+            return float(self.collision_time)
+        return float(self.t[-1] + self.scenario.dt) if self.t.size else 0.0
 
     def summary(self) -> dict[str, Any]:
         """Alias of :meth:`to_dict` (the CLI's name)."""

@@ -11,6 +11,7 @@ A scenario file extends the approach format (see ``problems/README.md``)::
 
 from __future__ import annotations
 
+import math
 from collections.abc import Mapping
 from dataclasses import dataclass, field, replace
 from pathlib import Path
@@ -28,7 +29,17 @@ from mpc_acc.closedloop.leaders import (
     TraceLeader,
     load_trace,
 )
-from mpc_acc.constants import MAX_ACCEL, MAX_DECEL, MAX_SPEED
+from mpc_acc.constants import (
+    MAX_ACCEL,
+    MAX_DECEL,
+    MAX_SPEED,
+    MAX_STEPS,
+    MIN_DT,
+    MIN_GAP,
+    MIN_LAG,
+    MIN_PERIOD,
+    MIN_RATE,
+)
 from mpc_acc.controllers.base import ControllerConfig
 from mpc_acc.errors import InputError, OptionError, ProblemError
 from mpc_acc.limits import PROFILES, LimitProfile, get_profile
@@ -42,33 +53,33 @@ SCENARIO_SCHEMA: Schema = {
     "problem": APPROACH_SCHEMA["problem"],
     "follower": {
         **APPROACH_SCHEMA["follower"],
-        "lag": Field(lo=0.0, hi=2.0, unit="s", default=0.0),
+        "lag": Field(lo=0.0, hi=2.0, unit="s", default=0.0, min_nonzero=MIN_LAG),
     },
     "leader": {
         "profile": Field("str", choices=LEADER_PROFILES, default="constant"),
-        "gap": Field(lo=0.0, hi=10_000.0, lo_open=True, unit="m"),
+        "gap": APPROACH_SCHEMA["leader"]["gap"],
         "speed": Field(lo=0.0, hi=MAX_SPEED, unit="m/s", default=0.0),
         "accel": Field(lo=-MAX_DECEL, hi=MAX_ACCEL, unit="m/s^2", default=0.0),
         "start": Field(lo=0.0, hi=1e6, unit="s", default=10.0),
-        "decel": Field(lo=0.0, hi=MAX_DECEL, lo_open=True, unit="m/s^2", default=3.0),
+        "decel": Field(lo=MIN_RATE, hi=MAX_DECEL, unit="m/s^2", default=3.0),
         "final_speed": Field(lo=0.0, hi=MAX_SPEED, unit="m/s", default=0.0),
         "cruise": Field(lo=0.0, hi=1e6, unit="s", default=10.0),
         "dwell": Field(lo=0.0, hi=1e6, unit="s", default=5.0),
-        "go_accel": Field(lo=0.0, hi=MAX_ACCEL, lo_open=True, unit="m/s^2", default=1.5),
+        "go_accel": Field(lo=MIN_RATE, hi=MAX_ACCEL, unit="m/s^2", default=1.5),
         "amplitude": Field(lo=0.0, hi=MAX_SPEED, unit="m/s", default=2.0),
-        "period": Field(lo=0.0, hi=1e6, lo_open=True, unit="s", default=20.0),
+        "period": Field(lo=MIN_PERIOD, hi=1e6, unit="s", default=20.0),
         "cut_in_time": Field(lo=0.0, hi=1e6, unit="s", default=20.0),
-        "cut_in_gap": Field(lo=0.0, hi=1000.0, lo_open=True, unit="m", default=15.0),
+        "cut_in_gap": Field(lo=MIN_GAP, hi=1000.0, unit="m", default=15.0),
         "new_speed": Field(lo=0.0, hi=MAX_SPEED, unit="m/s", default=15.0),
         "trace": Field("str", default=""),
-        "trace_max_accel": Field(lo=0.0, hi=15.0, lo_open=True, unit="m/s^2", default=4.0),
-        "trace_max_decel": Field(lo=0.0, hi=15.0, lo_open=True, unit="m/s^2", default=9.0),
+        "trace_max_accel": Field(lo=MIN_RATE, hi=15.0, unit="m/s^2", default=4.0),
+        "trace_max_decel": Field(lo=MIN_RATE, hi=15.0, unit="m/s^2", default=9.0),
     },
     "driver": {**APPROACH_SCHEMA["driver"], "p": Field(lo=0.0, hi=50.0, lo_open=True, default=2.367)},
     "limits": APPROACH_SCHEMA["limits"],
     "simulation": {
         "duration": Field(lo=0.0, hi=36_000.0, lo_open=True, unit="s", default=60.0),
-        "dt": Field(lo=0.0, hi=1.0, lo_open=True, unit="s", default=0.1),
+        "dt": Field(lo=MIN_DT, hi=1.0, unit="s", default=0.1),
     },
     "controller": {
         "name": Field("str", default="mpc-qp"),
@@ -76,7 +87,7 @@ SCENARIO_SCHEMA: Schema = {
         "solver": Field("str", default=""),
         "arrival": Field("str", choices=("fixed", "replan"), default="fixed"),
         "v_set": Field(lo=7.0, hi=MAX_SPEED, unit="m/s", default=30.0),
-        "detection_range": Field(lo=0.0, hi=10_000.0, lo_open=True, unit="m", default=200.0),
+        "detection_range": Field(lo=1.0, hi=10_000.0, unit="m", default=200.0),
         "options": Field("table", default=None),
     },
     # Driver-model parameters (optional; the models validate their own ranges).
@@ -227,6 +238,16 @@ def scenario_from_dict(data: dict[str, Any], source: str | None = None, name: st
     limits = get_profile(v["limits"]["profile"], source=source)
     if sim["dt"] > sim["duration"]:
         raise ProblemError("simulation.dt", sim["dt"], f"<= simulation.duration = {sim['duration']:g} s", source)
+    if sim["duration"] / sim["dt"] > MAX_STEPS + 0.5:  # checked before anything per step is allocated
+        raise ProblemError("simulation.dt", sim["dt"], f">= simulation.duration / {MAX_STEPS:,} = "
+                           f"{sim['duration'] / MAX_STEPS:g} s", source,
+                           reason=f"{sim['duration'] / sim['dt']:,.0f} steps, more than {MAX_STEPS:,}")
+    peak_accel = ld["amplitude"] * 2.0 * math.pi / ld["period"]
+    if ld["profile"] == "sine" and peak_accel > MAX_ACCEL:
+        raise ProblemError("leader.amplitude", ld["amplitude"], f"<= {MAX_ACCEL / peak_accel * ld['amplitude']:g} "
+                           f"m/s for leader.period = {ld['period']:g} s", source,
+                           reason=f"the leader would accelerate at up to {peak_accel:g} m/s^2 (more than "
+                           f"{MAX_ACCEL:g}, any vehicle's limit)")
     leader, notes = _leader(ld, sim["dt"], source)
     from mpc_acc.controllers import controller_names, validate_solver
 

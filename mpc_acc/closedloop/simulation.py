@@ -28,8 +28,8 @@ from mpc_acc.closedloop.plant import Follower, FollowerState
 from mpc_acc.closedloop.result import SimResult, proper_headway
 from mpc_acc.closedloop.scenario import Scenario
 from mpc_acc.closedloop.sensor import Sensor
-from mpc_acc.controllers import Controller, make_controller
-from mpc_acc.errors import ParameterError
+from mpc_acc.controllers import Controller, Observation, make_controller
+from mpc_acc.errors import ParameterError, RunError
 
 __all__ = ["SimResult", "simulate"]
 
@@ -43,6 +43,23 @@ def _step_budget(value: object, dt: float) -> float | None:
     if isinstance(value, bool) or not isinstance(value, int | float) or not (math.isfinite(value) and value > 0):
         raise ParameterError(f"step_budget_s = {value!r} out of range (allowed: finite > 0, 'default' or None)")
     return float(value)
+
+
+def _check_finite(t: float, state: FollowerState, obs: Observation) -> None:
+    """Raise :class:`RunError` when the leader's or the follower's true state is not finite.
+
+    A run on such a state has no meaning (a NaN gap is never <= 0, so not even a
+    collision could be seen) and must not be reported as one.
+    """
+    leader = (obs.gap, obs.v_l, obs.a_l)
+    follower = (state.x, state.v, state.a)
+    if all(map(math.isfinite, leader + follower)):
+        return
+    who, (a, b, c), names = (
+        ("leader", leader, ("gap", "speed", "accel")) if not all(map(math.isfinite, leader))
+        else ("follower", follower, ("x", "speed", "accel")))
+    raise RunError(f"the {who}'s state is not finite at t = {t:g} s ({names[0]} {a}, {names[1]} {b}, "
+                   f"{names[2]} {c}): the run stops; check the {who}'s parameters")
 
 
 def simulate(
@@ -83,6 +100,14 @@ def simulate(
     ------
     ParameterError
         If ``step_budget_s`` is not None, ``"default"`` or a finite number > 0.
+    RunError
+        If the leader's or the follower's true state becomes non-finite.
+
+    Notes
+    -----
+    A run that ends in a collision includes the colliding sample (gap <= 0,
+    jerk NaN, the last command): its metrics show ``min_gap <= 0``; the solver
+    statistics count the controller's steps only.
     """
     budget = _step_budget(step_budget_s, scenario.dt)
     if controller is None or isinstance(controller, str):
@@ -114,8 +139,15 @@ def simulate(
         t = k * dt
         st = plant.state
         obs = sensor.observe(t, st)
+        _check_finite(t, st, obs)
         if obs.gap <= 0.0:
+            # The colliding sample is part of the run (its gap <= 0 is the run's min_gap); no
+            # command follows it, the last one still applies.
             collision_time = t
+            for col, val in ((t_c, t), (x_c, st.x), (v_c, st.v), (a_c, st.a), (gap_c, obs.gap),
+                             (xl_c, sensor.leader_x), (vl_c, obs.v_l), (al_c, obs.a_l), (jerk_c, math.nan),
+                             (acmd_c, acmd_c[-1] if acmd_c else st.a), (st_c, 0.0)):
+                col.append(val)
             break
         if k == 0:
             ctrl.reset(sensor.detect(obs))  # a run starts with a working sensor: no fault at the reset
@@ -161,7 +193,7 @@ def simulate(
         accel_cmd=cols["acmd"], target_gap=proper_headway(scenario.config, cols["v"], cols["v_l"]),
         collision=collision_time is not None, limits=scenario.limits, dt=dt,
     )
-    stats = solver_stats(cols["st"], modes, ctrl, budget)
+    stats = solver_stats(cols["st"][: len(modes)], modes, ctrl, budget)  # the controller's steps
     stats["leader_held_steps"] = leader_faults.get("held", 0)
     stats["leader_lost_steps"] = leader_faults.get("lost", 0)
     stats["statuses"] = dict(sorted(statuses.items()))

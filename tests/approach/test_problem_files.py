@@ -62,7 +62,7 @@ def test_defaults_and_override_replaces_partner(tmp_path):
     [
         (PAPER.replace("gap = 200.0\n", ""), [], ["leader.gap", "missing"]),
         (PAPER.replace("gap = 200.0", "gap = nan"), [], ["leader.gap", "nan", "not finite"]),
-        (PAPER.replace("gap = 200.0", "gap = -5.0"), [], ["leader.gap", "-5.0", "(0, 10000] m"]),
+        (PAPER.replace("gap = 200.0", "gap = -5.0"), [], ["leader.gap", "-5.0", "[0.1, 10000] m"]),
         (PAPER.replace('"jis-d0801"', '"iso-9999"'), [], ["limits.profile", "iso-9999", "jis-d0801"]),
         (PAPER.replace("speed = 20.0", "speed = [20"), [], ["malformed TOML"]),
         (PAPER.replace("speed = 20.0", 'speed = "fast"'), [], ["follower.speed", "expected a number"]),

@@ -13,6 +13,7 @@ from dataclasses import dataclass, field
 from functools import cached_property
 
 from mpc_acc.closedloop.leaders.base import MAX_ACCEL, MAX_DECEL, MAX_SPEED, Leader, check_range, check_time
+from mpc_acc.constants import MIN_GAP, MIN_PERIOD, MIN_RATE
 from mpc_acc.errors import ProblemError
 
 __all__ = [
@@ -23,6 +24,10 @@ __all__ = [
     "SineLeader",
     "StopAndGoLeader",
 ]
+
+
+MIN_CYCLE_SPEED = 0.1
+"""Lowest cruise speed of a stop-and-go leader [m/s]."""
 
 
 # --------------------------------------------------------------------------
@@ -149,7 +154,7 @@ class BrakingLeader(Leader):
     def __post_init__(self) -> None:
         v = check_range("leader.speed", self.speed, 0.0, MAX_SPEED, "m/s")
         check_range("leader.start", self.start, 0.0, 1e9, "s")
-        check_range("leader.decel", self.decel, 0.0, MAX_DECEL, "m/s^2", lo_open=True)
+        check_range("leader.decel", self.decel, MIN_RATE, MAX_DECEL, "m/s^2")
         check_range("leader.final_speed", self.final_speed, 0.0, v, "m/s (<= leader.speed)")
 
     @cached_property
@@ -203,11 +208,12 @@ class StopAndGoLeader(Leader):
     name: str = field(default="stop_and_go", kw_only=True)
 
     def __post_init__(self) -> None:
-        check_range("leader.speed", self.speed, 0.0, MAX_SPEED, "m/s", lo_open=True)
+        # A cycle must last: at a subnormal speed v / decel is 0 and the cycle count t / period infinite.
+        check_range("leader.speed", self.speed, MIN_CYCLE_SPEED, MAX_SPEED, "m/s")
         check_range("leader.cruise", self.cruise, 0.0, 1e9, "s")
-        check_range("leader.decel", self.decel, 0.0, MAX_DECEL, "m/s^2", lo_open=True)
+        check_range("leader.decel", self.decel, MIN_RATE, MAX_DECEL, "m/s^2")
         check_range("leader.dwell", self.dwell, 0.0, 1e9, "s")
-        check_range("leader.accel", self.accel, 0.0, MAX_ACCEL, "m/s^2", lo_open=True)
+        check_range("leader.accel", self.accel, MIN_RATE, MAX_ACCEL, "m/s^2")
         if self.cycles is not None and (
             isinstance(self.cycles, bool) or not isinstance(self.cycles, int) or self.cycles < 1
         ):
@@ -275,7 +281,7 @@ class SineLeader(Leader):
     def __post_init__(self) -> None:
         v = check_range("leader.speed", self.speed, 0.0, MAX_SPEED, "m/s")
         check_range("leader.amplitude", self.amplitude, 0.0, v, "m/s (<= leader.speed)")
-        check_range("leader.period", self.period, 0.0, 1e9, "s", lo_open=True)
+        check_range("leader.period", self.period, MIN_PERIOD, 1e9, "s")
 
     def state(self, t: float) -> tuple[float, float, float]:
         """Return ``(x m, v m/s, a m/s^2)`` at time ``t`` s."""
@@ -344,7 +350,7 @@ class CutInLeader(Leader):
     def __post_init__(self) -> None:
         check_range("leader.speed", self.speed, 0.0, MAX_SPEED, "m/s")
         check_range("leader.time", self.time, 0.0, 1e9, "s")
-        check_range("leader.gap", self.gap, 0.0, 1000.0, "m", lo_open=True)
+        check_range("leader.gap", self.gap, MIN_GAP, 1000.0, "m")
         check_range("leader.new_speed", self.new_speed, 0.0, MAX_SPEED, "m/s")
         check_range("leader.accel", self.accel, -MAX_DECEL, MAX_ACCEL, "m/s^2")
 

@@ -12,12 +12,17 @@ import math
 from pathlib import Path
 
 from mpc_acc.errors import InputError
+from mpc_acc.io import read_input
 
 __all__ = [
     "KPH",
     "MPH",
     "SHIPPED_TRACES",
     "TRACE_ALIASES",
+    "TRACE_MAX_BYTES",
+    "TRACE_MAX_DURATION_S",
+    "TRACE_MAX_ROWS",
+    "TRACE_MAX_SAMPLES",
     "decode_text",
     "detect_columns",
     "parse_cell",
@@ -27,6 +32,18 @@ __all__ = [
 
 MPH = 0.44704  # m/s per mph
 KPH = 1.0 / 3.6  # m/s per km/h
+
+# What a trace may ask for, checked before anything proportional to it is allocated (a 17-byte
+# trace ending at t = 1e7 s once asked for 1e8 samples, 6.3 GB).
+TRACE_MAX_BYTES = 32 * 1024 * 1024
+"""Largest trace file [bytes]: 35 times the largest shipped trace (a 10 h GPS log, 0.9 MB) and enough
+for a day at 10 Hz; parsing it stays within a few hundred MB."""
+TRACE_MAX_ROWS = 1_000_000
+"""Most data rows in a trace file (a day at 10 Hz is 864,000; the shipped 10 h log has 16,255)."""
+TRACE_MAX_DURATION_S = 86_400.0
+"""Longest time span of a trace [s]: a day (the longest shipped trace spans 10.1 h)."""
+TRACE_MAX_SAMPLES = 4_000_000
+"""Most samples of a resampled trace (32 MB an array): the 10 h log at dt = 0.01 s is 3.6 million."""
 
 SHIPPED_TRACES: dict[str, str] = {
     # name -> file in mpc_acc/data/drive_cycles/
@@ -103,12 +120,7 @@ def read_source(source: str | Path) -> tuple[str, str, bytes]:
     shipped = ", ".join([*SHIPPED_TRACES, *TRACE_ALIASES])
     if not path.exists():
         raise InputError(f"{path}: trace file not found (shipped traces: {shipped})")
-    if path.is_dir():
-        raise InputError(f"{path}: is a directory, not a trace file (shipped traces: {shipped})")
-    try:
-        data = path.read_bytes()
-    except OSError as exc:
-        raise InputError(f"{path}: cannot read trace file ({exc.strerror})") from exc
+    data = read_input(path, TRACE_MAX_BYTES, "a trace CSV file", hint=f"shipped traces: {shipped}")
     return path.stem, str(path), data
 
 

@@ -16,7 +16,16 @@ from pathlib import Path
 import numpy as np
 
 from mpc_acc.closedloop.leaders.base import FloatArray, Leader, check_number, check_time
-from mpc_acc.closedloop.leaders.trace_files import decode_text, detect_columns, parse_cell, read_source
+from mpc_acc.closedloop.leaders.trace_files import (
+    TRACE_MAX_DURATION_S,
+    TRACE_MAX_ROWS,
+    TRACE_MAX_SAMPLES,
+    decode_text,
+    detect_columns,
+    parse_cell,
+    read_source,
+)
+from mpc_acc.constants import MAX_SPEED
 from mpc_acc.errors import InputError, ProblemError
 
 __all__ = ["GAP_THRESHOLD", "Trace", "TraceLeader", "load_trace", "rate_limit"]
@@ -176,6 +185,9 @@ def load_trace(
 
     name, path, data = read_source(source)
     text = decode_text(path, data)
+    lines = text.count("\n") + text.count("\r")  # an upper bound of the records, counted before parsing
+    if lines > TRACE_MAX_ROWS + 1:
+        raise InputError(f"{path}: about {lines:,} lines, too many (allowed: at most {TRACE_MAX_ROWS:,} data rows)")
     rows = [r for r in csv.reader(io.StringIO(text, newline="")) if any(c.strip() for c in r)]
     if not rows:
         raise InputError(f"{path}: empty file (expected a header row and at least 2 data rows)")
@@ -225,10 +237,23 @@ def load_trace(
             repairs.append(f"{_plural(n_back, 'decreasing timestamp')} dropped")
         t_raw, v_raw = t_raw[keep_idx], v_raw[keep_idx]
 
+    fast = v_raw > MAX_SPEED
+    if fast.any():
+        i = int(np.argmax(fast))
+        raise InputError(
+            f"{path}: speed {v_name} = {v_raw[i] / scale:g} at {t_name} = {t_raw[i]:g} is {v_raw[i]:g} m/s "
+            f"(allowed: at most {MAX_SPEED:g} m/s, the fastest vehicle)"
+        )
     if t_raw.size < 2:
         raise InputError(
             f"{path}: {t_raw.size} usable rows in columns {t_name!r}, {v_name!r} "
             f"(allowed: at least 2 rows with a valid time and speed)"
+        )
+    span = float(t_raw[-1] - t_raw[0])
+    if not span <= TRACE_MAX_DURATION_S:  # also an infinite span (times near +-1e308)
+        raise InputError(
+            f"{path}: time {t_name} spans {span:g} s from {t_raw[0]:g} to {t_raw[-1]:g} s "
+            f"(allowed: at most {TRACE_MAX_DURATION_S:g} s)"
         )
     if t_raw[0] != 0.0:
         repairs.append(f"time shifted by {-t_raw[0]:g} s to start at 0")
@@ -251,6 +276,9 @@ def load_trace(
     n = math.floor(duration / dt_f + 1e-9) + 1
     if n < 2:
         raise ProblemError("trace.dt", dt, f"<= the trace duration {duration:g} s", source=path)
+    if n > TRACE_MAX_SAMPLES:
+        raise ProblemError("trace.dt", dt, f">= {duration / (TRACE_MAX_SAMPLES - 1):g} s for this {duration:g} s trace",
+                           source=path, reason=f"{n:,} samples, more than {TRACE_MAX_SAMPLES:,}")
     t = np.arange(n, dtype=float) * dt_f
     v = np.interp(t, t_raw, v_raw)
     v_lim = rate_limit(v, dt_f, a_max, d_max)
