@@ -75,7 +75,7 @@ SCENARIO_SCHEMA: Schema = {
         "trace_max_accel": Field(lo=MIN_RATE, hi=15.0, unit="m/s^2", default=4.0),
         "trace_max_decel": Field(lo=MIN_RATE, hi=15.0, unit="m/s^2", default=9.0),
     },
-    "driver": {**APPROACH_SCHEMA["driver"], "p": Field(lo=0.0, hi=50.0, lo_open=True, default=2.367)},
+    "driver": {**APPROACH_SCHEMA["driver"], "p": replace(APPROACH_SCHEMA["driver"]["p"], default=2.367)},
     "limits": APPROACH_SCHEMA["limits"],
     "simulation": {
         "duration": Field(lo=0.0, hi=36_000.0, lo_open=True, unit="s", default=60.0),

@@ -188,7 +188,10 @@ def load_trace(
     lines = text.count("\n") + text.count("\r")  # an upper bound of the records, counted before parsing
     if lines > TRACE_MAX_ROWS + 1:
         raise InputError(f"{path}: about {lines:,} lines, too many (allowed: at most {TRACE_MAX_ROWS:,} data rows)")
-    rows = [r for r in csv.reader(io.StringIO(text, newline="")) if any(c.strip() for c in r)]
+    try:
+        rows = [r for r in csv.reader(io.StringIO(text, newline="")) if any(c.strip() for c in r)]
+    except csv.Error as exc:  # a cell beyond the csv module's field limit, a stray quote
+        raise InputError(f"{path}: not a CSV file: {exc}") from None
     if not rows:
         raise InputError(f"{path}: empty file (expected a header row and at least 2 data rows)")
     fmt, t_col, v_col, scale = detect_columns(path, rows[0])
@@ -249,7 +252,7 @@ def load_trace(
             f"{path}: {t_raw.size} usable rows in columns {t_name!r}, {v_name!r} "
             f"(allowed: at least 2 rows with a valid time and speed)"
         )
-    span = float(t_raw[-1] - t_raw[0])
+    span = float(t_raw[-1]) - float(t_raw[0])  # Python floats: an infinite span without an overflow warning
     if not span <= TRACE_MAX_DURATION_S:  # also an infinite span (times near +-1e308)
         raise InputError(
             f"{path}: time {t_name} spans {span:g} s from {t_raw[0]:g} to {t_raw[-1]:g} s "

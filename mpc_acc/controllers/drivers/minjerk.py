@@ -53,6 +53,7 @@ from dataclasses import dataclass
 
 from mpc_acc.approach.closed_form import evaluate, quintic_coefficients, quintic_leading
 from mpc_acc.approach.headway import target_headway
+from mpc_acc.constants import MIN_TF
 from mpc_acc.controllers.base import Command, Controller, ControllerConfig, Observation
 from mpc_acc.controllers.common.commands import clip_jerk
 from mpc_acc.controllers.common.engagement import Engagement
@@ -92,9 +93,10 @@ class MinJerkOptions(Options):
         Upper bound on the reaching time tf = p L / dv [s].
     """
 
-    regulation_time: float = option(4.0, lo=0.0, hi=1e4, lo_open=True,
+    # At least MIN_TF: the quintic's coefficients grow as 1 / T^5 (a subnormal T divided by zero).
+    regulation_time: float = option(4.0, lo=MIN_TF, hi=1e4,
                                     doc="reaching time of the regulation quintic outside an approach [s]")
-    max_time: float = option(120.0, lo=0.0, hi=1e6, lo_open=True, doc="upper bound on the reaching time [s]")
+    max_time: float = option(120.0, lo=MIN_TF, hi=1e6, doc="upper bound on the reaching time [s]")
 
 
 class MinJerkController(Controller):
