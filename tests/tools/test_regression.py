@@ -3,8 +3,9 @@
 ``tests/data/regression_10s.npz`` holds the first 10 s of each of the 59 runs of
 :func:`mpc_acc.tools.regression.run_all`, recorded on the code of issue 12 (the
 interior point became mpc-qp's last resort; the architecture move of issue 11
-before it changed nothing). Regenerate it only for an intended change of
-behaviour, and say why in the commit::
+before it changed nothing); issue 13 appended to ``leader_brake/minjerk`` its
+colliding sample (the run's first 96 samples unchanged). Regenerate it only for
+an intended change of behaviour, and say why in the commit::
 
     python scripts/regression.py --duration 10 --out tests/data/regression_10s.npz
 
