@@ -97,6 +97,7 @@ from dataclasses import dataclass, replace
 
 from mpc_acc.approach.closed_form import evaluate, quintic_coefficients, quintic_leading
 from mpc_acc.approach.headway import target_headway
+from mpc_acc.constants import MIN_TF
 from mpc_acc.controllers.base import Command, Controller, ControllerConfig, Observation
 from mpc_acc.controllers.common.commands import clip_jerk
 from mpc_acc.controllers.common.prediction import leader_state
@@ -152,9 +153,10 @@ class MinJerkOptions(Options):
         Departure of the replanned jerk from the engaged plan's tolerated [m/s^3].
     """
 
-    regulation_time: float = option(4.0, lo=0.0, hi=1e4, lo_open=True,
+    # At least MIN_TF: the quintic's coefficients grow as 1 / T^5 (a subnormal T divided by zero).
+    regulation_time: float = option(4.0, lo=MIN_TF, hi=1e4,
                                     doc="shortest reaching time, the regulation's horizon inside the headway [s]")
-    max_time: float = option(60.0, lo=0.0, hi=1e6, lo_open=True, doc="longest reaching time [s]")
+    max_time: float = option(60.0, lo=MIN_TF, hi=1e6, doc="longest reaching time [s]")
     gap_tol: float = option(1.0, lo=0.0, hi=1e3, lo_open=True,
                             doc="gap departure from the plan and headway intrusion tolerated [m]")
     speed_tol: float = option(0.5, lo=0.0, hi=1e3, lo_open=True,

@@ -228,7 +228,7 @@ class MpcNlpController(Controller):
             "leader": leader.value,
         }
         if not plan.success:
-            if plan.status.startswith(NlpStatus.WALL_TIME.value):
+            if plan.status.startswith(NlpStatus.CPU_TIME.value):
                 self.deadline_misses += 1  # out of the step's budget: not a solver failure
             else:
                 self.failures += 1

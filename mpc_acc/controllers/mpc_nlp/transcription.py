@@ -242,8 +242,10 @@ class NlpTranscription:
         self.lbg = np.array(lbg)
         self.ubg = np.array(ubg)
         nlp = {"x": w, "p": par, "f": cost, "g": ca.vertcat(*g)}
-        # The step's time budget: half of it for the warm call, half for a cold retry.
-        wall = {"max_wall_time": 0.5 * o.step_budget * config.dt} if o.step_budget > 0.0 else {}
+        # The step's time budget: half of it for the warm call, half for a cold retry. CPU time, not
+        # wall time: on a loaded machine a wall-clock limit cut solves short at random (a cold
+        # 31-iteration solve took 52 ms of wall time while other jobs ran).
+        wall = {"max_cpu_time": 0.5 * o.step_budget * config.dt} if o.step_budget > 0.0 else {}
         base = {**_IPOPT_BASE, "tol": o.tol, "max_iter": o.max_iter, **wall, **o.ipopt_options}
         warm = {**base, **_IPOPT_WARM}
         self.solver_cold: Any = ca.nlpsol("mpc_nlp_cold", "ipopt", nlp, {"print_time": False, "ipopt": base})
