@@ -78,11 +78,21 @@ def build_parser() -> argparse.ArgumentParser:
         "bench", help="time the controllers against do-mpc, after checking they agree with it",
         description="Time every controller against the do-mpc reference (exit status 1 if a behaviour "
                     "check failed); writes bench.md, bench.json and bench.png."))
+    from mpc_acc.sumo.command import add_arguments as add_sumo_arguments
+
+    add_sumo_arguments(sub.add_parser(
+        "sumo", help="co-simulate in SUMO: the library's controllers drive SUMO vehicles (extra: sumo)"))
     return p
 
 
 def _cmd_bench(args: argparse.Namespace) -> int:
     from mpc_acc.tools.bench.runner import run_from_args
+
+    return run_from_args(args)
+
+
+def _cmd_sumo(args: argparse.Namespace) -> int:
+    from mpc_acc.sumo.command import run_from_args
 
     return run_from_args(args)
 
@@ -304,6 +314,8 @@ def main(argv: Sequence[str] | None = None) -> int:
             return _cmd_reproduce(args)
         if args.command == "bench":
             return _cmd_bench(args)
+        if args.command == "sumo":
+            return _cmd_sumo(args)
     except InputError as exc:
         print(f"mpc-acc: error: {exc}", file=sys.stderr)
         return EXIT_INPUT
