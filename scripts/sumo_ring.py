@@ -45,7 +45,7 @@ def main() -> None:
                      "library_collisions": tot["library_collisions"], "emergency_brakes": tot["emergency_brakes"],
                      "library_min_gap": min((v.metrics["min_gap"] for v in lib), default=None),
                      "wall_s": wall, "timing": res.timing})
-        label = "all Krauss" if not lib else f"{share} {args.controller}, the rest Krauss"
+        label = "all Krauss" if not lib else f"{share} {args.controller}" + ("" if every == 1 else ", the rest Krauss")
         plot_time_space(res, out / f"ring_every{every}.png", loop_length=sc.ring_length,
                         title=f"ring, 22 vehicles on {sc.ring_length:g} m: {label}")
     lines = ["| library vehicles | speed variance [m^2/s^2] | mean speed [m/s] | throughput [veh/h] | collisions "
