@@ -100,11 +100,21 @@ def build_parser() -> argparse.ArgumentParser:
         "bench", help="time the controllers against do-mpc, after checking they agree with it",
         description="Time every controller against the do-mpc reference (exit status 1 if a behaviour "
                     "check failed); writes bench.md, bench.json and bench.png."))
+    from mpc_acc.sumo.command import add_arguments as add_sumo_arguments
+
+    add_sumo_arguments(sub.add_parser(
+        "sumo", help="co-simulate in SUMO: the library's controllers drive SUMO vehicles (extra: sumo)"))
     return p
 
 
 def _cmd_bench(args: argparse.Namespace) -> int:
     from mpc_acc.tools.bench.runner import run_from_args
+
+    return run_from_args(args)
+
+
+def _cmd_sumo(args: argparse.Namespace) -> int:
+    from mpc_acc.sumo.command import run_from_args
 
     return run_from_args(args)
 
@@ -410,7 +420,7 @@ def _json_only_stdout(enabled: bool) -> Iterator[None]:
 
 
 _COMMANDS = {"solve": _cmd_solve, "verify": _cmd_verify, "simulate": _cmd_simulate, "list": _cmd_list,
-             "reproduce": _cmd_reproduce, "bench": _cmd_bench}
+             "reproduce": _cmd_reproduce, "bench": _cmd_bench, "sumo": _cmd_sumo}
 
 
 def main(argv: Sequence[str] | None = None) -> int:
