@@ -65,6 +65,11 @@ def build_parser() -> argparse.ArgumentParser:
     m.add_argument("--plot", metavar="PNG", help="write gap, speeds, acceleration, jerk and solve-time plots")
     m.add_argument("--csv", metavar="CSV", help="write the sampled run")
     m.add_argument("--no-progress", action="store_true", help="no progress bar")
+    from mpc_acc.tools.platoon_commands import add_platoon_arguments, add_string_arguments
+
+    add_platoon_arguments(sub.add_parser("platoon", help="run a platoon: a string of followers behind one leader"))
+    add_string_arguments(sub.add_parser(
+        "string-stability", help="small-signal gain between consecutive vehicles against the period"))
     ls = sub.add_parser("list", help="the shipped problems and scenarios, the controllers and their options")
     ls.add_argument("--options", metavar="CONTROLLER", help="list the options of one controller")
     ls.add_argument("--json", action="store_true", help="print one JSON object")
@@ -298,6 +303,10 @@ def main(argv: Sequence[str] | None = None) -> int:
             return _cmd_verify(args)
         if args.command == "simulate":
             return _cmd_simulate(args)
+        if args.command in ("platoon", "string-stability"):
+            from mpc_acc.tools.platoon_commands import run_platoon, run_string_stability
+
+            return (run_platoon if args.command == "platoon" else run_string_stability)(args)
         if args.command == "list":
             return _cmd_list(args)
         if args.command == "reproduce":

@@ -7,6 +7,7 @@ module              what
 ``profiles``        constant, braking, stop-and-go, sine, cut-in, piecewise acceleration
 ``traces``          :class:`Trace`, :func:`load_trace` (repairs, resampling), :class:`TraceLeader`
 ``trace_files``     shipped drive cycles, CSV decoding, column and unit detection
+``recorded``        :class:`RecordedLeader`: the sampled run of a simulated vehicle (a platoon's predecessor)
 ==================  ===================================================================
 
 Every name is importable from here (``from mpc_acc.closedloop.leaders import BrakingLeader``).
@@ -23,6 +24,7 @@ from mpc_acc.closedloop.leaders.profiles import (
     SineLeader,
     StopAndGoLeader,
 )
+from mpc_acc.closedloop.leaders.recorded import RecordedLeader
 from mpc_acc.closedloop.leaders.trace_files import KPH, MPH, trace_names
 from mpc_acc.closedloop.leaders.traces import GAP_THRESHOLD, Trace, TraceLeader, load_trace
 
@@ -38,6 +40,7 @@ __all__ = [
     "CutInLeader",
     "Leader",
     "PiecewiseAccelLeader",
+    "RecordedLeader",
     "SineLeader",
     "StopAndGoLeader",
     "Trace",
