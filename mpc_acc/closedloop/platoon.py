@@ -48,7 +48,7 @@ from typing import Any, Literal
 
 import numpy as np
 
-from mpc_acc.catalog import resolve
+from mpc_acc.catalog import resolve, shipped_dir
 from mpc_acc.closedloop.leaders import ConstantSpeedLeader, Leader, RecordedLeader
 from mpc_acc.closedloop.metrics import compute_metrics
 from mpc_acc.closedloop.result import SimResult, proper_headway
@@ -162,7 +162,8 @@ def load_platoon(path: str | Path, overrides: list[str] | tuple[str, ...] = ()) 
     Parameters
     ----------
     path : str or Path
-        A file, or the name of a shipped scenario.
+        A file, or the name of a shipped scenario or platoon (``mpc_acc/problems/platoons/``:
+        ``zalazone_part1``, ``zalazone_part2``, ``zalazone_part4``).
     overrides : list of str
         ``--set`` items, ``platoon.size=20`` as well as any scenario field.
 
@@ -172,6 +173,9 @@ def load_platoon(path: str | Path, overrides: list[str] | tuple[str, ...] = ()) 
         The run.
     """
     p = resolve(path)
+    if not p.exists() and len(p.parts) == 1:  # a shipped platoon (problems/platoons/) by name
+        cand = shipped_dir() / "platoons" / (p.name if p.suffix == ".toml" else f"{p.name}.toml")
+        p = cand if cand.is_file() else p
     data = read_toml(p)
     data = apply_overrides(data, list(overrides), {**SCENARIO_SCHEMA, "platoon": PLATOON_SCHEMA})
     src = str(p) + (" (with --set)" if overrides else "")

@@ -55,8 +55,9 @@ class RecordedLeader(Leader):
         t = check_time(t)
         pos = t / self.dt + self.shift
         k = int(np.clip(round(pos), 0, self.x.size - 1))
-        if abs(pos - k) > 1e-9:  # off the grid: from the sample before
-            k = int(np.clip(np.floor(pos), 0, self.x.size - 1))
+        if abs(pos - round(pos)) <= 1e-9 and k == round(pos):  # a sample: exactly as recorded
+            return float(self.x[k] - self.x[0]), float(self.v[k]), float(self.a[k])
+        k = int(np.clip(np.floor(pos), 0, self.x.size - 1))  # off the grid or beyond: from the sample before
         tau = (pos - k) * self.dt
         v0, a0 = float(self.v[k]), float(self.a[k])
         v = max(0.0, v0 + a0 * tau)

@@ -36,6 +36,10 @@ SHIPPED_TRACES: dict[str, str] = {
     "wltc_3b": "wltc_3b.csv",
     "tsdc_trip_42648": "tsdc_trip_42648.csv",
     "cmap_4115766_1_2007-03-28": "cmap_4115766_1_2007-03-28.csv",
+    # the leaders of three OpenACC ZalaZONE platoon runs (JRC, CC BY 4.0: see OPENACC_NOTICE)
+    "zalazone_part1": "zalazone_dynamic_part1_leader.csv",
+    "zalazone_part2": "zalazone_dynamic_part2_leader.csv",
+    "zalazone_part4": "zalazone_dynamic_part4_leader.csv",
 }
 TRACE_ALIASES: dict[str, str] = {
     # alias -> shipped name

@@ -36,7 +36,9 @@ class Weights(Options):
     w_u: float = option(1.0, lo=0.0, lo_open=True, doc="weight of the squared jerk, the minimum-jerk cost [s^5/m^2]")
     w_gap: float = option(1.0, lo=0.0, doc="stage weight of the headway deviation from the tangent of S [1/(m^2 s)]")
     w_v: float = option(1.0, lo=0.0, doc="stage weight of the speed deviation from the leader's [s/m^2]")
-    w_a: float = option(1.0, lo=0.0, doc="stage weight of the acceleration deviation from the leader's [s^3/m^2]")
+    w_a: float = option(
+        6.0, lo=0.0, doc="stage weight of the acceleration deviation from the leader's; 6 makes the string strictly "
+        "string stable (max small-signal gain 0.979, was 1.039 at 1 between 3 and 4.5 s periods) [s^3/m^2]")
     terminal_gain: float = option(
         1e4, lo=0.0, doc="terminal weights = this times the minimum-jerk stiffness 720/T^5, 192/T^3, 9/T of the "
         "horizon T, while the arrival is the horizon end [-]")

@@ -315,10 +315,11 @@ def test_factorisations_per_step_are_bounded():
 def test_runs_without_soft_answers_are_unchanged(scenario):
     # With the path off the runs are today's; where it never answers (stop_and_go) the
     # run is bit-identical with it on, and on leader_brake it answers the steps OSQP did.
+    # w_a = 1 (the default before issue 14): with 6 stop_and_go has time-gap rows and soft answers too.
     sc = load_scenario(shipped_path(scenario), ["simulation.duration=30"])
     runs = {}
     for on in (1, 0):
-        cfg = replace(sc.config, options={**sc.config.options, "banded_soft": on})
+        cfg = replace(sc.config, options={**sc.config.options, "banded_soft": on, "w_a": 1.0})
         ctrl = MpcQpController(cfg)
         runs[on] = (simulate(replace(sc, config=cfg), ctrl), ctrl)
     assert "banded_soft" not in runs[0][1].paths and runs[0][1].banded_soft_hits == 0
