@@ -12,6 +12,7 @@ Two halves, one import each::
     # the closed loop: a scenario, a controller, a run
     sc = acc.load_scenario("leader_brake")
     res = acc.simulate(sc, "mpc-qp")                   # SimResult; res.to_dict() for JSON
+    pl = acc.simulate_platoon(acc.load_platoon("stop_and_go", ["platoon.size=8"]))  # PlatoonResult
 
 Layers: :mod:`mpc_acc.approach` (problem, closed form, collocation, verify),
 :mod:`mpc_acc.controllers` (the ACC laws and driver models behind one
@@ -35,6 +36,7 @@ if TYPE_CHECKING:
     from mpc_acc.approach.trajectory import Trajectory
     from mpc_acc.approach.verify import verify
     from mpc_acc.catalog import resolve, shipped
+    from mpc_acc.closedloop.platoon import Platoon, PlatoonResult, load_platoon, simulate_platoon
     from mpc_acc.closedloop.scenario import Scenario, load_scenario
     from mpc_acc.closedloop.simulation import SimResult, simulate
     from mpc_acc.controllers import controller_names, make_controller
@@ -76,6 +78,10 @@ _LAZY: dict[str, str] = {
     "load_scenario": "mpc_acc.closedloop.scenario",
     "SimResult": "mpc_acc.closedloop.simulation",
     "simulate": "mpc_acc.closedloop.simulation",
+    "Platoon": "mpc_acc.closedloop.platoon",
+    "PlatoonResult": "mpc_acc.closedloop.platoon",
+    "load_platoon": "mpc_acc.closedloop.platoon",
+    "simulate_platoon": "mpc_acc.closedloop.platoon",
 }
 """Public name -> the module that defines it (imported on first access)."""
 
@@ -97,6 +103,8 @@ __all__ = [
     "OptionError",
     "Options",
     "ParameterError",
+    "Platoon",
+    "PlatoonResult",
     "ProblemError",
     "Scenario",
     "SimResult",
@@ -106,11 +114,13 @@ __all__ = [
     "controller_names",
     "get_profile",
     "load_approach",
+    "load_platoon",
     "load_scenario",
     "make_controller",
     "resolve",
     "shipped",
     "simulate",
+    "simulate_platoon",
     "solve_closed_form",
     "solve_collocation",
     "verify",

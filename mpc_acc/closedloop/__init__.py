@@ -9,6 +9,8 @@ module         what
 ``faults``     sensor fault models for tests and stress runs
 ``scenario``   a run's definition, from a TOML file (:func:`load_scenario`)
 ``simulation`` the loop (:func:`simulate`)
+``platoon``    a string of followers (:func:`simulate_platoon`), reusing the loop
+``string_ratios`` time-domain string-stability ratios of a platoon run
 ``result``     :class:`SimResult`
 ``metrics``    safety and comfort metrics, solver statistics
 ============== ===================================================================
@@ -43,6 +45,7 @@ if TYPE_CHECKING:
     )
     from mpc_acc.closedloop.metrics import compute_metrics, solver_stats
     from mpc_acc.closedloop.plant import Follower, FollowerState
+    from mpc_acc.closedloop.platoon import Platoon, PlatoonResult, load_platoon, simulate_platoon
     from mpc_acc.closedloop.result import SimResult
     from mpc_acc.closedloop.scenario import Scenario, load_scenario, scenario_from_dict
     from mpc_acc.closedloop.sensor import Sensor
@@ -55,6 +58,7 @@ _EXPORTS: dict[str, str] = {
                     "leaders"),
     **dict.fromkeys(("compute_metrics", "solver_stats"), "metrics"),
     **dict.fromkeys(("Follower", "FollowerState"), "plant"),
+    **dict.fromkeys(("Platoon", "PlatoonResult", "load_platoon", "simulate_platoon"), "platoon"),
     "SimResult": "result",
     **dict.fromkeys(("Scenario", "load_scenario", "scenario_from_dict"), "scenario"),
     "Sensor": "sensor",
@@ -71,6 +75,8 @@ __all__ = [
     "FollowerState",
     "Leader",
     "PiecewiseAccelLeader",
+    "Platoon",
+    "PlatoonResult",
     "RandomFaults",
     "Scenario",
     "ScheduledFaults",
@@ -82,10 +88,12 @@ __all__ = [
     "Trace",
     "TraceLeader",
     "compute_metrics",
+    "load_platoon",
     "load_scenario",
     "load_trace",
     "scenario_from_dict",
     "simulate",
+    "simulate_platoon",
     "solver_stats",
     "trace_names",
 ]
