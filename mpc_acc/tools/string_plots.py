@@ -80,6 +80,9 @@ def plot_string_gain(curves: Sequence[Mapping[str, Any]], path: str | Path, titl
         if c.get("analytic_gain") is not None:
             ax.semilogx(periods, c["analytic_gain"], "--", color=line.get_color(), lw=1, label=f"{label}: analytic")
     ax.axhline(1.0, color="r", lw=1, ls=":", label="|Γ| = 1")
+    ticks = [p for p in (1, 2, 3, 5, 10, 20, 40, 80, 160, 320) if periods.min() <= p <= periods.max()]
+    ax.set_xticks(ticks, [f"{p:g}" for p in ticks])
+    ax.minorticks_off()
     ax.set_xlabel("period of the leader's speed oscillation [s]")
     ax.set_ylabel("speed amplitude ratio |Γ| (behind / ahead)")
     ax.grid(True, which="both", alpha=0.3)
