@@ -160,9 +160,12 @@ def controller_specs() -> list[ControllerSpec]:
         # One timed repeat: cold solves, 10-1000x slower than the direct path, which vary little.
         specs.append(ControllerSpec(f"mpc-qp qpsolvers:{s}", mk("mpc-qp", solver, t_arrival_max=0.0), DOMPC,
                                     repeats=1))
-    # mpc-nlp with mpc-qp's regulation gain and unit slack penalties, as the exact reference has them
-    nlp_w = {"terminal_gain_reg": 10.0, "slack_lin": 1.0, "slack_quad": 1.0, "vset_slack_lin": 1.0,
-             "vset_slack_quad": 1.0}
+    # mpc-nlp with mpc-qp's regulation gain, acceleration weight (6 since issue 14) and unit slack
+    # penalties, as the exact reference has them
+    from mpc_acc.tools.bench.dompc_ref import mpc_qp_defaults
+
+    nlp_w = {"terminal_gain_reg": 10.0, "w_a": mpc_qp_defaults()["w_a"], "slack_lin": 1.0, "slack_quad": 1.0,
+             "vset_slack_lin": 1.0, "vset_slack_quad": 1.0}
     specs += [
         ControllerSpec("mpc-nlp", mk("mpc-nlp", "ipopt", engage_dv=1e3, **nlp_w), DOMPC_EXACT),
         ControllerSpec(DOMPC, lambda cfg: DoMpcController(_with_options(cfg, "ipopt"))),
