@@ -87,6 +87,11 @@ def build_parser() -> argparse.ArgumentParser:
     m.add_argument("--plot", metavar="PNG", help="write gap, speeds, acceleration, jerk and solve-time plots")
     m.add_argument("--csv", metavar="CSV", help="write the sampled run")
     m.add_argument("--no-progress", action="store_true", help="no progress bar")
+    from mpc_acc.tools.platoon_commands import add_platoon_arguments, add_string_arguments
+
+    add_platoon_arguments(sub.add_parser("platoon", help="run a platoon: a string of followers behind one leader"))
+    add_string_arguments(sub.add_parser(
+        "string-stability", help="small-signal gain between consecutive vehicles against the period"))
     ls = sub.add_parser("list", help="the shipped problems and scenarios, the controllers and their options")
     ls.add_argument("--options", metavar="CONTROLLER", help="list the options of one controller")
     ls.add_argument("--json", action="store_true", help="print one JSON object")
@@ -419,8 +424,21 @@ def _json_only_stdout(enabled: bool) -> Iterator[None]:
         real.flush()
 
 
+def _cmd_platoon(args: argparse.Namespace) -> int:
+    from mpc_acc.tools.platoon_commands import run_platoon
+
+    return run_platoon(args)
+
+
+def _cmd_string_stability(args: argparse.Namespace) -> int:
+    from mpc_acc.tools.platoon_commands import run_string_stability
+
+    return run_string_stability(args)
+
+
 _COMMANDS = {"solve": _cmd_solve, "verify": _cmd_verify, "simulate": _cmd_simulate, "list": _cmd_list,
-             "reproduce": _cmd_reproduce, "bench": _cmd_bench, "sumo": _cmd_sumo}
+             "reproduce": _cmd_reproduce, "bench": _cmd_bench, "sumo": _cmd_sumo, "platoon": _cmd_platoon,
+             "string-stability": _cmd_string_stability}
 
 
 def main(argv: Sequence[str] | None = None) -> int:
