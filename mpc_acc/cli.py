@@ -73,6 +73,12 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--dt", type=float, default=0.01, help="step of the GM simulation [s]")
     r.add_argument("--json", action="store_true", help="print one JSON object")
     from mpc_acc.tools.bench.runner import add_arguments as add_bench_arguments
+    from mpc_acc.tools.fit import add_arguments as add_fit_arguments
+
+    add_fit_arguments(sub.add_parser(
+        "fit", help="calibrate the driver models on real car-following data (OpenACC or a pair CSV)",
+        description="Calibrate minjerk, GM, Helly and IDM in closed loop behind a recorded leader on the spacing "
+                    "(calibration part, then validation part), and fit the closed form to each approach episode."))
 
     add_bench_arguments(sub.add_parser(
         "bench", help="time the controllers against do-mpc, after checking they agree with it",
@@ -83,6 +89,12 @@ def build_parser() -> argparse.ArgumentParser:
 
 def _cmd_bench(args: argparse.Namespace) -> int:
     from mpc_acc.tools.bench.runner import run_from_args
+
+    return run_from_args(args)
+
+
+def _cmd_fit(args: argparse.Namespace) -> int:
+    from mpc_acc.tools.fit import run_from_args
 
     return run_from_args(args)
 
@@ -304,6 +316,8 @@ def main(argv: Sequence[str] | None = None) -> int:
             return _cmd_reproduce(args)
         if args.command == "bench":
             return _cmd_bench(args)
+        if args.command == "fit":
+            return _cmd_fit(args)
     except InputError as exc:
         print(f"mpc-acc: error: {exc}", file=sys.stderr)
         return EXIT_INPUT

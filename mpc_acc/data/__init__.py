@@ -1,1 +1,1 @@
-"""Package data for mpc-acc: shipped leader speed traces (see drive_cycles/README.md)."""
+"""Package data for mpc-acc: leader speed traces (drive_cycles/README.md), OpenACC extracts (openacc/README.md)."""
