@@ -100,6 +100,12 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--dt", type=float, default=0.01, help="step of the GM simulation [s]")
     r.add_argument("--json", action="store_true", help="print one JSON object")
     from mpc_acc.tools.bench.runner import add_arguments as add_bench_arguments
+    from mpc_acc.tools.fit import add_arguments as add_fit_arguments
+
+    add_fit_arguments(sub.add_parser(
+        "fit", help="calibrate the driver models on real car-following data (OpenACC or a pair CSV)",
+        description="Calibrate minjerk, GM, Helly and IDM in closed loop behind a recorded leader on the spacing "
+                    "(calibration part, then validation part), and fit the closed form to each approach episode."))
 
     add_bench_arguments(sub.add_parser(
         "bench", help="time the controllers against do-mpc, after checking they agree with it",
@@ -120,6 +126,12 @@ def _cmd_bench(args: argparse.Namespace) -> int:
 
 def _cmd_sumo(args: argparse.Namespace) -> int:
     from mpc_acc.sumo.command import run_from_args
+
+    return run_from_args(args)
+
+
+def _cmd_fit(args: argparse.Namespace) -> int:
+    from mpc_acc.tools.fit import run_from_args
 
     return run_from_args(args)
 
@@ -438,7 +450,7 @@ def _cmd_string_stability(args: argparse.Namespace) -> int:
 
 _COMMANDS = {"solve": _cmd_solve, "verify": _cmd_verify, "simulate": _cmd_simulate, "list": _cmd_list,
              "reproduce": _cmd_reproduce, "bench": _cmd_bench, "sumo": _cmd_sumo, "platoon": _cmd_platoon,
-             "string-stability": _cmd_string_stability}
+             "string-stability": _cmd_string_stability, "fit": _cmd_fit}
 
 
 def main(argv: Sequence[str] | None = None) -> int:
