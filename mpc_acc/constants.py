@@ -7,7 +7,7 @@ are the limit profiles of :mod:`mpc_acc.limits`).
 
 from __future__ import annotations
 
-__all__ = ["MAX_ACCEL", "MAX_DECEL", "MAX_SPEED"]
+__all__ = ["MAX_ACCEL", "MAX_ACTUATOR_LAG", "MAX_DECEL", "MAX_SPEED"]
 
 MAX_SPEED = 70.0
 """Highest speed of any vehicle [m/s] (252 km/h, beyond any road vehicle in ACC)."""
@@ -17,3 +17,6 @@ MAX_ACCEL = 10.0
 
 MAX_DECEL = 15.0
 """Highest deceleration of any vehicle, as a positive number [m/s^2] (well beyond tyre-road friction)."""
+
+MAX_ACTUATOR_LAG = 2.0
+"""Longest actuator time constant of the follower [s] (real vehicles have 0.2-0.5 s)."""

@@ -45,6 +45,7 @@ def compute_metrics(
     collision: bool,
     limits: LimitProfile,
     dt: float,
+    accel_rate: FloatArray | None = None,
 ) -> dict[str, Any]:
     """Metrics of a run (see the keys below); every value is finite or ``None``.
 
@@ -63,6 +64,15 @@ def compute_metrics(
         The limits the run is judged against.
     dt : float
         Control step [s].
+    accel_rate : ndarray, optional
+        The realised jerk of each step [m/s^3]: the exact largest ``|a'|`` while
+        the car moved (:attr:`~mpc_acc.closedloop.plant.Follower.accel_rate`;
+        with lag ``|a_cmd - a| / tau`` at an end of the step, without lag the
+        jerk), which ``realised_jerk`` compares with the jerk limit at the
+        step's start speed. The jump of ``a`` to 0 when the car stops is not
+        counted: it is the standstill rule, not the actuator. Where NaN (an
+        acceleration command without lag, whose acceleration jumps), and when
+        not given, the step average ``diff(a) / dt`` is used.
 
     Returns
     -------
@@ -79,7 +89,10 @@ def compute_metrics(
     ``min_ttc`` (closing only),
     ``min_accel``, ``max_accel``, ``max_abs_jerk``, ``rms_jerk`` (realised),
     ``limit_violations`` (steps where the commanded or the realised motion
-    breaks a limit, by kind), ``final_gap``, ``final_rel_speed``,
+    breaks a limit, by kind: ``commanded_accel`` and ``commanded_jerk`` on
+    ``accel_cmd`` and ``jerk_cmd``, what the plant receives; ``realised_accel``
+    on ``a``; ``realised_jerk`` on the realised rate of ``a``, see
+    ``accel_rate``; ``speed_negative``), ``final_gap``, ``final_rel_speed``,
     ``time_to_settle``.
     """
     lim = limits
@@ -116,7 +129,7 @@ def compute_metrics(
         ),
         "commanded_jerk": int(np.sum(np.abs(cmd_j) > jl_v + LIMIT_TOL)),
         "realised_accel": int(np.sum((a > lim.a_max + LIMIT_TOL) | (a < lim.a_min - LIMIT_TOL))),
-        "realised_jerk": int(np.sum(np.abs(jerk) > jl_v[: jerk.size] + LIMIT_TOL)),
+        "realised_jerk": int(np.sum(_realised_jerk_excess(jerk, accel_rate, jl_v) > LIMIT_TOL)),
         "speed_negative": int(np.sum(v < -LIMIT_TOL)),
     }
     viol["total"] = sum(viol.values())
@@ -142,6 +155,14 @@ def compute_metrics(
         time_to_settle=float(t[settle_idx]) if settled else None,
     )
     return out
+
+
+def _realised_jerk_excess(jerk: FloatArray, accel_rate: FloatArray | None, jl_v: FloatArray) -> FloatArray:
+    """Per step, how far the realised jerk exceeds the limit at the step's speed [m/s^3]."""
+    if accel_rate is None:
+        return np.abs(jerk) - jl_v[: jerk.size]
+    average = np.append(np.abs(jerk), 0.0)[: accel_rate.size] if jerk.size < accel_rate.size else np.abs(jerk)
+    return np.where(np.isnan(accel_rate), average, accel_rate) - jl_v
 
 
 def solver_stats(step_time: FloatArray, modes: Sequence[str], ctrl: object,

@@ -23,6 +23,15 @@ the remainder of that step, whatever the command.  A vehicle at rest moves off
 again in a later step as soon as the command gives it a positive
 acceleration.  Two half steps therefore equal one full step exactly as long as
 the vehicle does not stop inside the step.
+
+With lag, a vehicle at rest at the end of a step (stopped inside it, or stayed
+at rest) also has a negative commanded acceleration reset to 0, as its
+realised acceleration is: the brakes hold a stopped car, and a command that
+kept integrating a negative jerk at rest would wind up (to -60 m/s^2 in a
+minute of standstill) and delay the next start by as long as it takes to
+integrate back.  A positive commanded acceleration is kept: the car moves off
+with it in the next step.  Without lag the commanded acceleration is the
+realised one and already 0 at rest.
 """
 
 from __future__ import annotations
@@ -143,6 +152,20 @@ class _Motion:
         x = x0 + v0 * t + c * t * t / 2.0 + j * t**3 / 6.0 + d0 * tau * tau * _phi2(s)
         return x, v, a
 
+    def peak_rate(self, t_end: float) -> float:
+        """Largest ``|a'|`` over ``[0, t_end]``, m/s^3 (0 when ``t_end`` is 0).
+
+        Without lag ``a' = j``. With lag ``a' = (a_cmd - a) / tau`` and
+        ``a_cmd - a = j tau - d0 exp(-t / tau)`` is monotone in ``t``, so the
+        largest value is at an end of the interval.
+        """
+        if t_end <= 0.0:
+            return 0.0
+        if self.tau == 0.0:
+            return abs(self.j)
+        a_end = self.eval(t_end)[2]
+        return max(abs(self.u0 - self.a0), abs(self.u0 + self.j * t_end - a_end)) / self.tau
+
     def accel_breaks(self, dt: float) -> list[float]:
         """Return times in (0, dt) splitting [0, dt] into pieces of monotone ``a``."""
         jt = self.j * self.tau
@@ -207,7 +230,8 @@ class Follower:
     (``a_cmd(t) = a_cmd0 + j t``) and, with lag, the realised acceleration
     follows it through :math:`\dot a = (a_{cmd} - a)/\tau`.
     :meth:`step_accel` holds it at the given value.  Without lag the two are
-    equal.  The vehicle cannot reverse: see the module docstring.
+    equal.  The vehicle cannot reverse, and at rest a negative commanded
+    acceleration is reset to 0: see the module docstring.
     """
 
     def __init__(self, state: FollowerState | None = None, tau: float = 0.0) -> None:
@@ -217,6 +241,7 @@ class Follower:
         self._tau = tau_f
         self._state = FollowerState(0.0, 0.0, 0.0)
         self._a_cmd = 0.0
+        self._rate = 0.0
         self.reset(state if state is not None else FollowerState(0.0, 0.0, 0.0))
 
     @property
@@ -228,6 +253,17 @@ class Follower:
     def state(self) -> FollowerState:
         """Current state (x m, v m/s, a m/s^2)."""
         return self._state
+
+    @property
+    def accel_rate(self) -> float:
+        """Largest ``|a'|`` of the last step while the vehicle moved, m/s^3 (the realised jerk).
+
+        0 before the first step or when the vehicle stayed at rest; the jump
+        of ``a`` to 0 at a stop (the standstill rule) is not a rate and not
+        counted. NaN after an acceleration step without lag, whose
+        acceleration jumps to the command at the step's start.
+        """
+        return self._rate
 
     @property
     def commanded_accel(self) -> float:
@@ -308,7 +344,7 @@ class Follower:
         if self._tau == 0.0:
             self._a_cmd = self._state.a
         else:
-            self._a_cmd = u0 + j_f * dt_f
+            self._a_cmd = self._no_windup(u0 + j_f * dt_f)
         return self._state
 
     def step_accel(self, a_cmd: float, dt: float) -> FollowerState:
@@ -332,8 +368,14 @@ class Follower:
         s = self._state
         a0 = u if self._tau == 0.0 else s.a
         self._advance(_Motion(s.x, s.v, a0, u, 0.0, self._tau), dt_f)
-        self._a_cmd = u
+        if self._tau == 0.0:
+            self._rate = math.nan
+        self._a_cmd = u if self._tau == 0.0 else self._no_windup(u)
         return self._state
+
+    def _no_windup(self, a_cmd: float) -> float:
+        """The commanded acceleration after a step: a negative one is reset to 0 at rest."""
+        return max(a_cmd, 0.0) if self._state.v == 0.0 else a_cmd
 
     @staticmethod
     def _check_dt(dt: float) -> float:
@@ -344,9 +386,10 @@ class Follower:
 
     def _advance(self, motion: _Motion, dt: float) -> None:
         t_stop = _stop_time(motion, dt)
+        t_end = dt if t_stop is None else t_stop
+        x, v, a = motion.eval(t_end)
+        self._rate = motion.peak_rate(t_end)
         if t_stop is None:
-            x, v, a = motion.eval(dt)
             self._state = FollowerState(x, max(v, 0.0), a)
         else:
-            x = motion.eval(t_stop)[0]
             self._state = FollowerState(x, 0.0, 0.0)

@@ -5,7 +5,9 @@ A scenario file extends the approach format (see ``problems/README.md``)::
     [simulation] duration, dt
     [leader]     profile = "constant" | "braking" | "stop_and_go" | "sine" | "cut_in" | "trace"
                  gap, speed, accel and the profile's parameters
-    [controller] name, horizon, solver, arrival, v_set, detection_range
+    [follower]   speed, accel, lag (actuator time constant of the plant)
+    [controller] name, horizon, solver, arrival, v_set, detection_range, lag (the actuator lag the
+                 controller assumes; default follower.lag)
     [controller.options]  any option of the chosen controller (validated by its options class)
 """
 
@@ -28,7 +30,7 @@ from mpc_acc.closedloop.leaders import (
     TraceLeader,
     load_trace,
 )
-from mpc_acc.constants import MAX_ACCEL, MAX_DECEL, MAX_SPEED
+from mpc_acc.constants import MAX_ACCEL, MAX_ACTUATOR_LAG, MAX_DECEL, MAX_SPEED
 from mpc_acc.controllers.base import ControllerConfig
 from mpc_acc.errors import InputError, OptionError, ProblemError
 from mpc_acc.limits import PROFILES, LimitProfile, get_profile
@@ -42,7 +44,7 @@ SCENARIO_SCHEMA: Schema = {
     "problem": APPROACH_SCHEMA["problem"],
     "follower": {
         **APPROACH_SCHEMA["follower"],
-        "lag": Field(lo=0.0, hi=2.0, unit="s", default=0.0),
+        "lag": Field(lo=0.0, hi=MAX_ACTUATOR_LAG, unit="s", default=0.0),
     },
     "leader": {
         "profile": Field("str", choices=LEADER_PROFILES, default="constant"),
@@ -78,6 +80,8 @@ SCENARIO_SCHEMA: Schema = {
         "v_set": Field(lo=7.0, hi=MAX_SPEED, unit="m/s", default=30.0),
         "detection_range": Field(lo=0.0, hi=10_000.0, lo_open=True, unit="m", default=200.0),
         "options": Field("table", default=None),
+        # The actuator lag the controller assumes; default: the plant's (follower.lag).
+        "lag": Field(lo=0.0, hi=MAX_ACTUATOR_LAG, unit="s", default=None),
     },
     # Driver-model parameters (optional; the models validate their own ranges).
     "gm": {k: Field(default=None) for k in ("c", "l", "m", "tau_d")},
@@ -103,7 +107,8 @@ class Scenario:
     duration, dt : float
         Run length and control step [s].
     lag : float
-        Actuator time constant [s] (0: none).
+        Actuator time constant of the plant [s] (0: none); the controller's
+        assumed one is ``config.actuator_lag`` (by default the same).
     limits : LimitProfile
         ACC limits.
     controller : str
@@ -242,6 +247,7 @@ def scenario_from_dict(data: dict[str, Any], source: str | None = None, name: st
         dt=sim["dt"], horizon=ct["horizon"], limits=limits, P=dr["P"], tau_d=dr["tau_d"], d=dr["d"],
         d_l=dr["d_l"], p=dr["p"], v_set=ct["v_set"], detection_range=ct["detection_range"],
         solver=solver, arrival=ct["arrival"], options=options[ct["name"]],
+        actuator_lag=f["lag"] if ct["lag"] is None else ct["lag"],
     )
     return Scenario(
         name=v["problem"]["name"] or name, v0=f["speed"], a0=f["accel"], gap0=ld["gap"], leader=leader,

@@ -13,7 +13,7 @@ The sensor reads the leader and the follower's state and gives two things:
 ::
 
     sensor = Sensor(leader, gap0=30.0, faults=ScheduledFaults({50: "dropout"}))
-    obs = sensor.observe(t, plant.state)      # truth
+    obs = sensor.observe(t, plant.state, plant.commanded_accel)  # truth
     cmd = ctrl.step(sensor.report(obs))       # what the controller sees
 """
 
@@ -80,7 +80,7 @@ class Sensor:
         if self.faults is not None:
             self.faults.reset()
 
-    def observe(self, t: float, state: FollowerState) -> Observation:
+    def observe(self, t: float, state: FollowerState, commanded_accel: float = math.nan) -> Observation:
         """The true observation at time ``t``; call once per step, in time order.
 
         Parameters
@@ -89,12 +89,17 @@ class Sensor:
             Time [s].
         state : FollowerState
             The follower's state at ``t``.
+        commanded_accel : float, optional
+            The plant's commanded acceleration at ``t``
+            (:attr:`~mpc_acc.closedloop.plant.Follower.commanded_accel`) [m/s^2];
+            unknown (NaN) by default.
 
         Returns
         -------
         Observation
             The real gap [m] (``<= 0`` is a collision), the follower's speed and
-            acceleration, the leader's speed and acceleration.
+            acceleration, the leader's speed and acceleration, the commanded
+            acceleration.
         """
         xl, vl, al = self.leader.state(t)
         if self._cut_in is not None:
@@ -104,7 +109,8 @@ class Sensor:
             self._t_prev = t
         x_ahead = self._offset + xl
         self.leader_x = x_ahead
-        return Observation(t=t, v=state.v, a=state.a, gap=x_ahead - state.x, v_l=vl, a_l=al)
+        return Observation(t=t, v=state.v, a=state.a, gap=x_ahead - state.x, v_l=vl, a_l=al,
+                           a_cmd=commanded_accel)
 
     def detect(self, obs: Observation) -> Observation:
         """The true observation cut to the sensor's range (no faults).

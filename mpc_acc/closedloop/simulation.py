@@ -8,9 +8,14 @@
 Each step reads as: the sensor observes, the controller commands, the plant
 applies the command::
 
-    obs = sensor.observe(t, plant.state)
+    obs = sensor.observe(t, plant.state, plant.commanded_accel)
     cmd = ctrl.step(sensor.report(obs))
     plant.apply(cmd, dt)
+
+The ``accel_cmd`` column is what the plant received: its commanded
+acceleration at the end of each step (:attr:`Follower.commanded_accel
+<mpc_acc.closedloop.plant.Follower.commanded_accel>` before the step plus
+jerk times ``dt``; the held value for an acceleration command).
 """
 
 from __future__ import annotations
@@ -106,6 +111,7 @@ def simulate(
     jerk_c: list[float] = []
     acmd_c: list[float] = []
     st_c: list[float] = []
+    rate_c: list[float] = []  # the realised jerk: largest |a'| of each step while the car moved
     modes: list[str] = []
     leader_faults: dict[str, int] = {}  # steps the controller held or lost the leader
     statuses: dict[str, int] = {}  # solver status of each step, e.g. which path answered mpc-qp
@@ -113,7 +119,8 @@ def simulate(
     for k in range(n):
         t = k * dt
         st = plant.state
-        obs = sensor.observe(t, st)
+        u0 = plant.commanded_accel
+        obs = sensor.observe(t, st, u0)
         if obs.gap <= 0.0:
             collision_time = t
             break
@@ -126,9 +133,12 @@ def simulate(
         plant.apply(cmd, dt)
         jerk = cmd.jerk
         if jerk is not None:
-            acmd = st.a + jerk * dt
+            # What the plant received: its commanded acceleration at the end of the step (before
+            # the standstill rule resets a negative one); without lag u0 is st.a.
+            acmd = u0 + jerk * dt
         else:
             jerk, acmd = math.nan, float(cmd.accel)  # type: ignore[arg-type]
+        rate_c.append(plant.accel_rate)
         t_c.append(t)
         x_c.append(st.x)
         v_c.append(st.v)
@@ -160,6 +170,7 @@ def simulate(
         t=cols["t"], v=cols["v"], a=cols["a"], gap=cols["gap"], v_l=cols["v_l"], jerk_cmd=cols["jerk"],
         accel_cmd=cols["acmd"], target_gap=proper_headway(scenario.config, cols["v"], cols["v_l"]),
         collision=collision_time is not None, limits=scenario.limits, dt=dt,
+        accel_rate=np.array(rate_c, dtype=np.float64),
     )
     stats = solver_stats(cols["st"], modes, ctrl, budget)
     stats["leader_held_steps"] = leader_faults.get("held", 0)

@@ -15,6 +15,7 @@ idm        Intelligent Driver Model (Treiber, Hennecke, Helbing 2000)
 from __future__ import annotations
 
 import importlib
+from dataclasses import replace
 
 from mpc_acc.controllers.base import Command, Controller, ControllerConfig, Observation
 from mpc_acc.controllers.options import Options
@@ -132,16 +133,23 @@ def make_controller(name: str, config: ControllerConfig) -> Controller:
     The MPC laws come wrapped in :class:`~mpc_acc.controllers.safety.SafetyShield`
     (the braking certificate and emergency mode) unless ``config.options["shield"]``
     is false; ``options["shield"]`` may also be a
-    :class:`~mpc_acc.controllers.safety.ShieldConfig`.
+    :class:`~mpc_acc.controllers.safety.ShieldConfig`. With an actuator lag
+    (``config.actuator_lag > 0``) the MPC laws are built with
+    :func:`~mpc_acc.controllers.lag.lagged_limits` and wrapped, outermost, in
+    :class:`~mpc_acc.controllers.lag.LagCompensation`; the driver models are
+    never wrapped.
     """
+    from mpc_acc.controllers.lag import LagCompensation, lagged_limits
     from mpc_acc.controllers.safety import SafetyShield, ShieldConfig
 
     shield = config.options.get("shield", name in SHIELDED)
     if not isinstance(shield, bool | ShieldConfig) and shield is not None:
         raise OptionError("controller.options.shield", shield, "true, false or a ShieldConfig",
                           reason=f"wrong type for {name}")
+    lag = config.actuator_lag if name in SHIELDED else 0.0
+    if lag > 0.0:
+        config = replace(config, limits=lagged_limits(config.limits, lag, config.dt))
     ctrl = controller_class(name)(config)
-    if shield is False or shield is None:
-        return ctrl
-
-    return SafetyShield(ctrl, shield if isinstance(shield, ShieldConfig) else None)
+    if shield is not False and shield is not None:
+        ctrl = SafetyShield(ctrl, shield if isinstance(shield, ShieldConfig) else None)
+    return LagCompensation(ctrl, lag) if lag > 0.0 else ctrl

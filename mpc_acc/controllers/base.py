@@ -16,6 +16,7 @@ from dataclasses import dataclass, field
 from typing import Any, ClassVar
 
 from mpc_acc.approach.headway import target_headway
+from mpc_acc.constants import MAX_ACTUATOR_LAG
 from mpc_acc.controllers.options import Options as _Options
 from mpc_acc.errors import ParameterError
 from mpc_acc.limits import PROFILES, LimitProfile
@@ -39,6 +40,11 @@ class Observation:
     v_l, a_l : float
         Speed [m/s] and acceleration [m/s^2] of the vehicle ahead (ignored
         when ``gap`` is not finite).
+    a_cmd : float
+        The acceleration the actuator is commanded to at ``t`` [m/s^2] (the
+        plant's :attr:`~mpc_acc.closedloop.plant.Follower.commanded_accel`);
+        ``nan`` when unknown. Without actuator lag it equals ``a``; with lag
+        the realised ``a`` follows it (:mod:`mpc_acc.controllers.lag`).
     """
 
     t: float
@@ -47,6 +53,7 @@ class Observation:
     gap: float
     v_l: float
     a_l: float
+    a_cmd: float = math.nan
 
     @property
     def has_leader(self) -> bool:
@@ -116,6 +123,11 @@ class ControllerConfig:
     arrival : {"fixed", "replan"}
         Arrival time fixed at engagement (shrinking horizon) or recomputed
         from p every step.
+    actuator_lag : float
+        Time constant of the follower's first-order actuator lag the controller
+        assumes [s], in ``[0, MAX_ACTUATOR_LAG]`` (2 s); 0: none. For the MPC laws
+        :func:`~mpc_acc.controllers.make_controller` then adds
+        :class:`~mpc_acc.controllers.lag.LagCompensation`.
     options : mapping
         The controller's own options by name, validated by its typed options
         class (``type(controller).Options``; unknown keys raise
@@ -137,6 +149,7 @@ class ControllerConfig:
     solver: str = "ipm"
     arrival: str = "fixed"
     options: dict[str, Any] = field(default_factory=dict)
+    actuator_lag: float = 0.0
 
     def __post_init__(self) -> None:
         if not (math.isfinite(self.dt) and 0.0 < self.dt <= 1.0):
@@ -145,6 +158,10 @@ class ControllerConfig:
             raise ParameterError(f"controller.horizon = {self.horizon!r} out of range (allowed: integer in [2, 1000])")
         if self.arrival not in ("fixed", "replan"):
             raise ParameterError(f"controller.arrival = {self.arrival!r} unknown (allowed: fixed, replan)")
+        lag = self.actuator_lag
+        if isinstance(lag, bool) or not isinstance(lag, int | float) or not 0.0 <= lag <= MAX_ACTUATOR_LAG:
+            raise ParameterError(
+                f"controller actuator_lag = {lag!r} out of range (allowed: [0, {MAX_ACTUATOR_LAG:g}] s)")
 
     def headway(self, v: float, v_l: float) -> float:
         """Proper headway S of Eq. 12 [m]: :func:`~mpc_acc.approach.headway.target_headway`."""

@@ -193,6 +193,20 @@ def braking_margin_bound(gap: float, v: float, a: float, v_l: float, lim: LimitP
     return min(gap, end) - 1e-9 * (1.0 + abs(gap) + abs(x_f) + abs(x_l))
 
 
+def _peak_displacement(v: float, a: float, jerk: float, dt: float) -> float:
+    """Largest ``v t + a t^2/2 + jerk t^3/6`` over ``t`` in ``[0, dt]`` (>= 0: it is 0 at ``t = 0``).
+
+    The free triple integrator's farthest point within a step: an upper bound
+    of where a vehicle whose speed is that polynomial's derivative until it
+    stops (and then stays) can be at the end of the step.
+    """
+    def x(t: float) -> float:
+        return v * t + 0.5 * a * t * t + jerk * t**3 / 6.0
+
+    cand = [0.0, dt, *(r for r in _quadratic_roots(0.5 * jerk, a, v) if 0.0 < r < dt)]
+    return max(x(t) for t in cand)
+
+
 class SafetyShield(Controller):
     """Wrap a jerk-commanding controller with the braking certificate (see the module docstring).
 
@@ -222,6 +236,9 @@ class SafetyShield(Controller):
         self._track: tuple[float, float, float] | None = None  # (age s, gap m, v_l m/s)
         self._last_va = (0.0, 0.0)
         self._emergency = False
+        # With an actuator lag the shield sees the lag model's state (LagCompensation): its
+        # one-step prediction must then bound a model whose speed may be negative.
+        self._model_coordinates = inner.config.actuator_lag > 0.0
 
     @property
     def failures(self) -> int:
@@ -256,9 +273,16 @@ class SafetyShield(Controller):
         dt = self.config.dt
         v1 = obs.v + obs.a * dt + 0.5 * jerk * dt * dt
         a1 = obs.a + jerk * dt
-        if v1 < 0.0:  # the plant stops inside the step
-            v1, a1 = 0.0, 0.0
-        dx_f = max(obs.v * dt + 0.5 * obs.a * dt**2 + jerk * dt**3 / 6.0, 0.0)
+        if self._model_coordinates:
+            # The lag model's state (mpc_acc.controllers.lag): its speed may go negative while the
+            # real car still rolls, and when the car stops the model keeps a positive a_cmd.
+            dx_f = _peak_displacement(obs.v, obs.a, jerk, dt)
+            if v1 < 0.0:
+                v1, a1 = 0.0, max(a1, 0.0)
+        else:
+            if v1 < 0.0:  # the plant stops inside the step
+                v1, a1 = 0.0, 0.0
+            dx_f = max(obs.v * dt + 0.5 * obs.a * dt**2 + jerk * dt**3 / 6.0, 0.0)
         t_l = min(dt, max(obs.v_l, 0.0) / D_l)
         dx_l = max(obs.v_l, 0.0) * t_l - 0.5 * D_l * t_l**2
         v_l1 = max(obs.v_l - D_l * dt, 0.0)
@@ -310,7 +334,7 @@ class SafetyShield(Controller):
             a_l = -self.D_l if v_l > 0.0 else 0.0
             if seen and obs.gap < gap:
                 return obs
-            return Observation(obs.t, obs.v, obs.a, gap, v_l, a_l)
+            return Observation(obs.t, obs.v, obs.a, gap, v_l, a_l, obs.a_cmd)
         self._track = None
         return obs
 
@@ -320,7 +344,7 @@ class SafetyShield(Controller):
         a = obs.a if math.isfinite(obs.a) else self._last_va[1]
         if v != obs.v or a != obs.a:
             self.bad_observations += 1
-            obs = Observation(obs.t, v, a, obs.gap, obs.v_l, obs.a_l)
+            obs = Observation(obs.t, v, a, obs.gap, obs.v_l, obs.a_l, obs.a_cmd)
         self._last_va = (v, a)
         return obs
 

@@ -198,7 +198,7 @@ class MinJerkController(Controller):
         v = obs.v if math.isfinite(obs.v) else 0.0
         a = obs.a if math.isfinite(obs.a) else 0.0
         if v is not obs.v or a is not obs.a:  # a non-finite own state, replaced (no copy otherwise)
-            obs = Observation(obs.t, v, a, obs.gap, obs.v_l, obs.a_l)
+            obs = Observation(obs.t, v, a, obs.gap, obs.v_l, obs.a_l, obs.a_cmd)
         jerk = self.plan_cruise(obs)
         mode = "cruise"
         info: dict[str, float] = {}

@@ -210,7 +210,7 @@ class MpcNlpController(Controller):
         else:
             mode = "follow"
             if leader is LeaderStatus.HELD:
-                eff = Observation(t=obs.t, v=obs.v, a=obs.a, gap=gap, v_l=v_l, a_l=a_l)
+                eff = Observation(t=obs.t, v=obs.v, a=obs.a, gap=gap, v_l=v_l, a_l=a_l, a_cmd=obs.a_cmd)
             t_rem = eng.update(obs.t, eff.v - eff.v_l, eff.gap - cfg.headway(eff.v_l, eff.v_l))
         plan = self._solve(eff, mode, t_rem, v_set, warm=self.last_plan is not None)
         if plan.retried:
