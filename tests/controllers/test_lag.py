@@ -10,12 +10,12 @@ import numpy as np
 import pytest
 from hypothesis import HealthCheck, assume, given, settings
 from hypothesis import strategies as st
+from jerk_sources import Adversary, FixedJerk, leader_strategy
 
 from mpc_acc.closedloop.leaders import PiecewiseAccelLeader
 from mpc_acc.closedloop.scenario import Scenario, load_scenario
 from mpc_acc.closedloop.simulation import simulate
 from mpc_acc.controllers import ControllerConfig, Observation, make_controller
-from mpc_acc.controllers.base import Command, Controller
 from mpc_acc.controllers.lag import LagCompensation, lag_jerk_margin, lagged_limits
 from mpc_acc.controllers.safety import SafetyShield, ShieldConfig
 from mpc_acc.errors import ParameterError, ProblemError
@@ -111,28 +111,7 @@ def test_the_envelope_edge_grid_holds_with_lag(name):
     assert not bad, bad
 
 
-class Adversary(Controller):
-    """Drives into the leader at the jerk limit, or commands random jerks."""
-
-    name = "adversary"
-
-    def __init__(self, config: ControllerConfig, seed: int | None) -> None:
-        super().__init__(config)
-        self.rng = np.random.default_rng(seed) if seed is not None else None
-
-    def reset(self, obs: Observation) -> None:
-        pass
-
-    def step(self, obs: Observation) -> Command:
-        return Command(jerk=5.0 if self.rng is None else float(self.rng.uniform(-5.0, 5.0)))
-
-
-leader_st = st.builds(
-    lambda v0, cuts, acc: (v0, tuple([0.0, *sorted(set(cuts))]), tuple(acc[: len(set(cuts)) + 1])),
-    st.floats(0.0, 40.0),
-    st.lists(st.floats(0.5, 39.5), min_size=0, max_size=6),
-    st.lists(st.floats(-3.0, 2.0), min_size=7, max_size=7),
-)
+leader_st = leader_strategy(39.5)
 
 
 @settings(max_examples=50, deadline=None, derandomize=True,
@@ -150,7 +129,7 @@ def test_the_wrapped_shield_keeps_the_real_gap_inside_the_envelope(leader, v, ga
     shield = ShieldConfig()
     assume(model_margin(gap, v, a, v0, lim, lag, dt) >= shield.s_min)
     cfg = ControllerConfig(dt=dt, limits=lagged_limits(lim, lag, dt), actuator_lag=lag)
-    ctrl = LagCompensation(SafetyShield(Adversary(cfg, seed), shield), lag)
+    ctrl = LagCompensation(SafetyShield(Adversary(cfg, seed, j_max=5.0), shield), lag)
     sc = Scenario(name="h", v0=v, a0=a, gap0=gap, leader=PiecewiseAccelLeader(v0, times, accels), duration=40.0,
                   dt=dt, lag=lag, limits=lim, controller="x", config=cfg)
     r = simulate(sc, ctrl, step_budget_s=None)
@@ -159,22 +138,6 @@ def test_the_wrapped_shield_keeps_the_real_gap_inside_the_envelope(leader, v, ga
     viol = r.metrics["limit_violations"]
     assert all(viol[k] == 0 for k in VIOLATION_KINDS), viol
     assert np.all(np.isfinite(r.gap)) and np.all(np.isfinite(r.accel_cmd))
-
-
-class Push(Controller):
-    """Commands a constant jerk."""
-
-    name = "push"
-
-    def __init__(self, config: ControllerConfig, jerk: float) -> None:
-        super().__init__(config)
-        self.jerk = jerk
-
-    def reset(self, obs: Observation) -> None:
-        pass
-
-    def step(self, obs: Observation) -> Command:
-        return Command(jerk=self.jerk)
 
 
 @pytest.mark.parametrize("capped", [True, False])
@@ -187,7 +150,7 @@ def test_the_standstill_cap_keeps_the_move_off_jerk_within_the_limit(capped):
 
     tau, dt = 0.5, 0.2
     cfg = ControllerConfig(dt=dt, limits=JIS, actuator_lag=tau)
-    ctrl = LagCompensation(Push(cfg, 2.5), tau)
+    ctrl = LagCompensation(FixedJerk(cfg, 2.5), tau)
     plant = Follower(FollowerState(0.0, 0.001, -0.2), tau=tau)
     plant.reset(plant.state, commanded_accel=1.0)
     obs = Observation(0.0, 0.001, -0.2, 50.0, 0.0, 0.0, a_cmd=1.0)

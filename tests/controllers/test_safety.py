@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 from hypothesis import HealthCheck, assume, given, settings
 from hypothesis import strategies as st
+from jerk_sources import Adversary, leader_strategy
 
 from mpc_acc.closedloop.leaders import PiecewiseAccelLeader
 from mpc_acc.closedloop.scenario import Scenario
@@ -57,29 +58,7 @@ def test_margin_against_fine_simulation():
         assert m <= g + 1e-3 and m == pytest.approx(g, abs=0.05)
 
 
-class Adversary(Controller):
-    """Commands the largest jerk (drives into the leader) or random jerks."""
-
-    name = "adversary"
-
-    def __init__(self, config: ControllerConfig, seed: int | None = None) -> None:
-        super().__init__(config)
-        self.rng = np.random.default_rng(seed) if seed is not None else None
-
-    def reset(self, obs: Observation) -> None:
-        pass
-
-    def step(self, obs: Observation) -> Command:
-        j = 2.5 if self.rng is None else float(self.rng.uniform(-2.5, 2.5))
-        return Command(jerk=j)
-
-
-leader_st = st.builds(
-    lambda v0, cuts, acc: (v0, tuple([0.0, *sorted(set(cuts))]), tuple(acc[: len(set(cuts)) + 1])),
-    st.floats(0.0, 40.0),
-    st.lists(st.floats(0.5, 59.5), min_size=0, max_size=6),
-    st.lists(st.floats(-3.0, 2.0), min_size=7, max_size=7),
-)
+leader_st = leader_strategy(59.5)
 
 
 @settings(max_examples=60, deadline=None, derandomize=True,

@@ -8,12 +8,12 @@ from collections.abc import Callable
 import numpy as np
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
+from jerk_sources import FixedJerk
 
 from mpc_acc.closedloop.leaders import PiecewiseAccelLeader
 from mpc_acc.closedloop.scenario import Scenario
 from mpc_acc.closedloop.simulation import simulate
 from mpc_acc.controllers import ControllerConfig, Observation, make_controller
-from mpc_acc.controllers.base import Command, Controller
 from mpc_acc.controllers.safety import SafetyShield, ShieldConfig, braking_margin, braking_margin_bound
 from mpc_acc.limits import PROFILES, LimitProfile
 
@@ -100,22 +100,6 @@ def test_the_check_catches_wrong_bounds():
     assert _counterexample(lambda g, v, a, vl, lim, dl: braking_margin_bound(g, v, a, vl, lim, dl) + 1e-6) > TOL
 
 
-class Fixed(Controller):
-    """Commands one jerk."""
-
-    name = "fixed"
-
-    def __init__(self, config: ControllerConfig, jerk: float) -> None:
-        super().__init__(config)
-        self.jerk = jerk
-
-    def reset(self, obs: Observation) -> None:
-        pass
-
-    def step(self, obs: Observation) -> Command:
-        return Command(jerk=self.jerk, mode="inner")
-
-
 def _exact_accepts(obs: Observation, jerk: float, cfg: ControllerConfig, s_min: float, D_l: float) -> bool:
     """The shield's acceptance test computed with the exact certificate only (the old code path)."""
     lim, dt = cfg.limits, cfg.dt
@@ -141,7 +125,7 @@ def _exact_accepts(obs: Observation, jerk: float, cfg: ControllerConfig, s_min: 
 def test_shield_decisions_equal_the_exact_certificate(gap, v, a, v_l, jerk, dt, D_l, prof):
     cfg = ControllerConfig(dt=dt, limits=PROFILES[prof])
     shield_cfg = ShieldConfig(leader_decel=D_l)
-    shield = SafetyShield(Fixed(cfg, jerk), shield_cfg)
+    shield = SafetyShield(FixedJerk(cfg, jerk, mode="inner"), shield_cfg)
     obs = Observation(0.0, v, a, gap, v_l, 0.0)
     shield.reset(obs)
     cmd = shield.step(obs)
