@@ -88,10 +88,10 @@ def _clean(res) -> dict[str, int]:
 
 GRID = list(itertools.product(("jis-d0801", "iso-15622-2018"), (0.0, 0.3, 0.5), (0.05, 0.2),
                               (0.0, 10.0, 20.0, 30.0, 40.0), (-3.0, 0.0, 2.0)))
-# mpc-nlp takes ~1 s per run: by default a third of its grid (every lag and profile, both steps,
-# v0 in {0, 20, 40}); MPC_ACC_FULL_GRID=1 runs all 180 cases.
-NLP_GRID = GRID if os.environ.get("MPC_ACC_FULL_GRID") else [g for g in GRID if g[3] in (0.0, 20.0, 40.0)
-                                                            and g[4] != 0.0]
+# mpc-nlp takes 1-3 s per run: by default the 36 cases with dt = 0.2, v0 in {0, 20, 40} and a0 in
+# {-3, 2} (every lag and profile); MPC_ACC_FULL_GRID=1 runs all 180.
+NLP_GRID = GRID if os.environ.get("MPC_ACC_FULL_GRID") else [
+    g for g in GRID if g[2] == 0.2 and g[3] in (0.0, 20.0, 40.0) and g[4] != 0.0]
 
 
 @pytest.mark.parametrize("name", ["mpc-qp", "mpc-nlp"])
