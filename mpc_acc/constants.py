@@ -9,6 +9,7 @@ from __future__ import annotations
 
 __all__ = [
     "MAX_ACCEL",
+    "MAX_ACTUATOR_LAG",
     "MAX_DECEL",
     "MAX_SPEED",
     "MAX_STEPS",
@@ -60,3 +61,6 @@ MIN_PERIOD = 1.0
 
 MIN_LAG = 1e-3
 """Shortest nonzero actuator time constant [s] (below it the lag is none: give 0)."""
+
+MAX_ACTUATOR_LAG = 2.0
+"""Longest actuator time constant of the follower [s] (real vehicles have 0.2-0.5 s)."""

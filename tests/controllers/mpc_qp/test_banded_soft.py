@@ -291,8 +291,8 @@ def test_factorisations_per_step_are_bounded():
     # leader_brake behind a leader braking at 5 m/s^2: however the steps go, the banded
     # and the soft paths together try at most 1 + banded_iter candidates, or the banded
     # path's plus MIN_TRIES when it used them all; each candidate is one factorisation.
-    sc = load_scenario(shipped_path("leader_brake"), ["leader.decel=5"])
-    ctrl = MpcQpController(sc.config)
+    sc = load_scenario(shipped_path("leader_brake"), ["leader.decel=5", "controller.options.step_budget=0"])
+    ctrl = MpcQpController(sc.config)  # no time budget: the paths' counts must not depend on the load
     soft, banded = ctrl.paths["banded_soft"], ctrl.paths["banded"]
     most = 1 + ctrl.options.banded_iter
     solve = soft.try_solve

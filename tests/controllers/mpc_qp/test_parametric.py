@@ -24,6 +24,8 @@ from mpc_acc.limits import PROFILES
 
 
 def _cfg(**kw):
+    # No time budget: which path answers a step must not depend on the machine's load.
+    kw.setdefault("options", {"step_budget": 0.0})
     return ControllerConfig(limits=PROFILES["jis-d0801"], detection_range=1000.0, horizon=50, **kw)
 
 
