@@ -101,7 +101,12 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--json", action="store_true", help="print one JSON object")
     from mpc_acc.tools.bench.runner import add_arguments as add_bench_arguments
     from mpc_acc.tools.fit import add_arguments as add_fit_arguments
+    from mpc_acc.tools.sweep import add_arguments as add_sweep_arguments
 
+    add_sweep_arguments(sub.add_parser(
+        "sweep", help="run a scenario over a grid of its fields (local processes or a Dask cluster)",
+        description="Run FILE at every point of the product of the --grid axes (each section.field=start:stop:count), "
+                    "reproducibly (no MPC time budget), serially, on --workers N processes or on --scheduler ADDRESS."))
     add_fit_arguments(sub.add_parser(
         "fit", help="calibrate the driver models on real car-following data (OpenACC or a pair CSV)",
         description="Calibrate minjerk, GM, Helly and IDM in closed loop behind a recorded leader on the spacing "
@@ -126,6 +131,12 @@ def _cmd_bench(args: argparse.Namespace) -> int:
 
 def _cmd_sumo(args: argparse.Namespace) -> int:
     from mpc_acc.sumo.command import run_from_args
+
+    return run_from_args(args)
+
+
+def _cmd_sweep(args: argparse.Namespace) -> int:
+    from mpc_acc.tools.sweep import run_from_args
 
     return run_from_args(args)
 
@@ -450,7 +461,8 @@ def _cmd_string_stability(args: argparse.Namespace) -> int:
 
 _COMMANDS = {"solve": _cmd_solve, "verify": _cmd_verify, "simulate": _cmd_simulate, "list": _cmd_list,
              "reproduce": _cmd_reproduce, "bench": _cmd_bench, "sumo": _cmd_sumo, "platoon": _cmd_platoon,
-             "string-stability": _cmd_string_stability, "fit": _cmd_fit}
+             "string-stability": _cmd_string_stability, "fit": _cmd_fit,
+             "sweep": _cmd_sweep}
 
 
 def main(argv: Sequence[str] | None = None) -> int:
