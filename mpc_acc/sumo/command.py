@@ -17,7 +17,7 @@ __all__ = ["add_arguments", "run_from_args"]
 def add_arguments(p: argparse.ArgumentParser) -> None:
     """Add the arguments of ``mpc-acc sumo`` to ``p``."""
     p.add_argument("file", help="SUMO scenario file (TOML with a [sumo] section) or a shipped name: "
-                                "straight_udds, straight_us06, ring")
+                                "straight_udds, straight_us06, straight_zalazone, ring")
     p.add_argument("--controller", help="registry name for the library's vehicles (default: the file's)")
     p.add_argument("--vehicles", nargs="+", metavar="ID_OR_VTYPE",
                    help="the vehicles the library drives, by id or vType (default: vType 'library')")

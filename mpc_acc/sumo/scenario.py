@@ -13,7 +13,7 @@ the driver, the limits, the run length and step) plus::
     [sumo.vtype]        # their vType attributes: sigma, tau, accel, decel, sigmaStep, ...
 
 SUMO's step length is ``simulation.dt``.  The shipped SUMO scenarios are
-``straight_udds``, ``straight_us06`` and ``ring`` (:func:`sumo_scenario_names`).
+``straight_udds``, ``straight_us06``, ``straight_zalazone`` and ``ring`` (:func:`sumo_scenario_names`).
 """
 
 from __future__ import annotations

@@ -106,3 +106,15 @@ def test_ring_with_library_vehicles_has_no_library_collision():
     assert {"id", "controller", "collisions", "min_gap", "rms_jerk", "max_abs_jerk",
             "limit_violations"} <= out["vehicles"][0].keys()
     assert {"collisions", "emergency_brakes", "mean_speed", "speed_variance", "throughput"} <= out["totals"].keys()
+
+
+def test_a_string_behind_a_real_openacc_leader():
+    # straight_zalazone: the real leader of ZalaZONE dynamic_part4 and 9 library followers. The
+    # first follower is the offline run of the same scenario; nobody collides or leaves a limit.
+    sc = load_sumo_scenario("straight_zalazone", ["controller.options.step_budget=0", "simulation.duration=60"])
+    off = simulate(sc.base, step_budget_s=None)
+    res = run_sumo(sc)
+    assert np.max(np.abs(res.vehicle("f1").gap - off.gap)) <= 1e-6
+    lib = [v for v in res.vehicles if v.controller == "mpc-qp"]
+    assert len(lib) == 9 and all(v.metrics["limit_violations"]["total"] == 0 for v in lib)
+    assert res.totals["collisions"] == 0
