@@ -34,6 +34,7 @@ __all__ = [
     "make_controller",
     "options_class",
     "validate_solver",
+    "without_time_budget",
 ]
 
 REGISTRY: dict[str, str] = {
@@ -125,6 +126,19 @@ def validate_solver(controller: str, solver: str) -> str:
 
 SHIELDED = ("mpc-qp", "mpc-nlp")
 """Controllers wrapped in the safety shield by default (``options["shield"] = False`` turns it off)."""
+
+
+def without_time_budget(name: str, config: ControllerConfig) -> ControllerConfig:
+    """``config`` with no step time budget for controller ``name``, unless it sets one itself.
+
+    The MPCs' budget (``step_budget``) makes a step's answer depend on the machine's
+    load (a deadline miss commands the fallback); offline studies that must be
+    bit-reproducible (the regression harness, ``mpc-acc sweep``) run without it.
+    Controllers without a budget get ``config`` back unchanged.
+    """
+    if "step_budget" not in options_class(name).field_types() or "step_budget" in config.options:
+        return config
+    return replace(config, options={**config.options, "step_budget": 0.0})
 
 
 def make_controller(name: str, config: ControllerConfig) -> Controller:

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import platform
 from collections.abc import Callable
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
@@ -12,8 +12,7 @@ import numpy as np
 from mpc_acc.catalog import scenario_names, shipped_path
 from mpc_acc.closedloop.scenario import load_scenario
 from mpc_acc.closedloop.simulation import simulate
-from mpc_acc.controllers import controller_names, make_controller
-from mpc_acc.controllers.base import Controller
+from mpc_acc.controllers import controller_names, make_controller, without_time_budget
 
 ARRAYS = ("t", "x", "v", "a", "gap", "x_l", "v_l", "a_l", "jerk_cmd", "accel_cmd")
 """The :class:`SimResult` arrays compared (``step_time`` is wall time and is not)."""
@@ -54,13 +53,9 @@ def run_all(duration: float | None = None,
         if duration is not None:
             extra.append(f"simulation.duration={duration}")
         sc = load_scenario(shipped_path(scn), extra)
-        run: str | Controller = ctrl
-        if ctrl in ("mpc-qp", "mpc-nlp"):
-            # No time budget: a deadline miss depends on the machine's load, and the harness
-            # compares behaviour bit for bit.
-            cfg = sc.config_for(ctrl)
-            run = make_controller(ctrl, replace(cfg, options={**cfg.options, "step_budget": 0.0}))
-        res = simulate(sc, run)
+        # No time budget: a deadline miss depends on the machine's load, and the harness
+        # compares behaviour bit for bit.
+        res = simulate(sc, make_controller(ctrl, without_time_budget(ctrl, sc.config_for(ctrl))))
         for name in ARRAYS:
             arrays[f"{key}|{name}"] = np.asarray(getattr(res, name), dtype=np.float64)
         meta["runs"][key] = {"collision": res.collision, **{c: res.solver.get(c) for c in COUNTS}}

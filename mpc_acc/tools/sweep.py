@@ -21,7 +21,6 @@ from __future__ import annotations
 import argparse
 import itertools
 import math
-from dataclasses import replace
 from typing import Any
 
 import numpy as np
@@ -29,7 +28,7 @@ import numpy as np
 from mpc_acc.calibration.executor import make_executor
 from mpc_acc.closedloop.scenario import load_scenario
 from mpc_acc.closedloop.simulation import simulate
-from mpc_acc.controllers import controller_names, make_controller, options_class
+from mpc_acc.controllers import controller_names, make_controller, without_time_budget
 from mpc_acc.errors import ProblemError
 from mpc_acc.io import check_output_path, dumps_json, write_csv
 
@@ -91,10 +90,7 @@ def run_point(source: str, overrides: tuple[str, ...], controller: str | None) -
     """
     sc = load_scenario(source, list(overrides))
     name = controller or sc.controller
-    cfg = sc.config_for(name)
-    if "step_budget" in options_class(name).field_types() and "step_budget" not in cfg.options:
-        cfg = replace(cfg, options={**cfg.options, "step_budget": 0.0})  # reproducible: see the module
-    res = simulate(sc, make_controller(name, cfg))
+    res = simulate(sc, make_controller(name, without_time_budget(name, sc.config_for(name))))  # see the module
     m = res.metrics
     out: dict[str, Any] = {k: (None if m[k] is None else int(m[k]) if k == "collisions" else float(m[k]))
                            for k in METRICS}

@@ -15,6 +15,7 @@ import numpy as np
 import pytest
 import qpsolvers
 import scipy.sparse as sp
+from qp_kkt import kkt_violation
 
 from mpc_acc.catalog import shipped_path
 from mpc_acc.closedloop.scenario import load_scenario
@@ -93,18 +94,6 @@ def _reference_qp(obs: Observation, t_rem: float):
     return ref.data
 
 
-def _kkt_violation(qp, z, y):
-    """(primal, stationarity, sign) violations of the QP's KKT conditions at (z, y), OSQP's convention."""
-    P, A, lb, ub = qp.P, qp.A, qp.lower, qp.upper
-    Az = A @ z
-    primal = max(float(np.max(lb - Az)), float(np.max(Az - ub)))
-    stat = float(np.max(np.abs(P @ (z - qp.z_ref) + qp.q + A.T @ y)))
-    at_up, at_lo = np.abs(Az - ub) <= 1e-7, np.abs(Az - lb) <= 1e-7
-    sign = float(max(np.max(np.where(at_up, 0.0, np.maximum(y, 0.0))),
-                     np.max(np.where(at_lo, 0.0, np.maximum(-y, 0.0)))))
-    return primal, stat, sign
-
-
 def _clarabel(qp) -> np.ndarray:
     """The QP solved by clarabel through qpsolvers, tight tolerances (absolute coordinates)."""
     P, A, lb, ub = qp.P, sp.csr_matrix(qp.A), qp.lower, qp.upper
@@ -161,7 +150,7 @@ def test_soft_answers_are_the_qp_optimum(case):
     plan_tol = {"brake4": 1e-6, "brake5": 1e-5, "fast": 2e-5}[case]
     for obs, t_rem, z, y in found[:: max(1, len(found) // 6)]:
         qp = _reference_qp(obs, t_rem)
-        primal, stat, sign = _kkt_violation(qp, z, y)
+        primal, stat, sign = kkt_violation(qp, z, y)
         assert primal <= 1e-7 and stat <= 1e-8 and sign <= 1e-9, (case, obs, primal, stat, sign)
         assert np.abs(y[soft_rows]).max() > 1e-6  # a soft row is active: the banded path could not
         zc = _clarabel(qp)
@@ -183,7 +172,7 @@ def test_no_soft_answer_has_a_wrong_signed_multiplier(case):
     def checking(step):
         sol = solve(step)
         if sol is not None:
-            v = _kkt_violation(step, sol.z, ctrl.last_dual)
+            v = kkt_violation(step, sol.z, ctrl.last_dual)
             worst[:] = np.maximum(worst, v)
         return sol
 
@@ -278,7 +267,7 @@ def test_a_wrong_signed_multiplier_is_refused(monkeypatch):
             monkeypatch.setattr(banded_soft, "wrong_signs", checked)
             if sol is None:
                 continue  # a violated row refuses this one, not its sign
-            _, _, sign = _kkt_violation(step, sol.z, umem.dual)
+            _, _, sign = kkt_violation(step, sol.z, umem.dual)
             if sign <= 1e-9:
                 continue  # the extra row is optimal too (a zero multiplier)
             guarded, gmem = _fresh_path(ctrl, 0, (lo, up))

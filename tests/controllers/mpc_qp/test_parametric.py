@@ -14,6 +14,7 @@ import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
+from qp_kkt import kkt_violation
 
 from mpc_acc.catalog import shipped_path
 from mpc_acc.controllers.base import ControllerConfig, Observation
@@ -71,15 +72,8 @@ def _kkt_violation(cfg, obs, z, y):
     want = ref.plan(obs, t_rem=0.0)
     assert want.ok and want.status == "solved (banded KKT)"  # the QP below is this step's
     qp = ref.data
-    P, A, lb, ub = qp.P, qp.A, qp.lower, qp.upper
-    assert P.shape == (ref.layout.n, ref.layout.n) and abs(P - P.T).max() == 0.0
-    Az = A @ z
-    primal = max(float(np.max(lb - Az)), float(np.max(Az - ub)))
-    stat = float(np.max(np.abs(P @ (z - qp.z_ref) + qp.q + A.T @ y)))
-    at_up, at_lo = np.abs(Az - ub) <= 1e-7, np.abs(Az - lb) <= 1e-7
-    sign = float(max(np.max(np.where(at_up, 0.0, np.maximum(y, 0.0))),
-                     np.max(np.where(at_lo, 0.0, np.maximum(-y, 0.0)))))
-    return primal, stat, sign
+    assert qp.P.shape == (ref.layout.n, ref.layout.n) and abs(qp.P - qp.P.T).max() == 0.0
+    return kkt_violation(qp, z, y)
 
 
 @pytest.mark.parametrize(("v_l", "offset"), [(15.0, 0.5), (0.0, -0.5)])
