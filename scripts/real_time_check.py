@@ -1,6 +1,7 @@
 """The real-time runs of issue 12 in one or two source trees: step-time tails and closed-loop metrics.
 
     python scripts/real_time_check.py [--a OLD_TREE] [--b NEW_TREE] [--repeats 3] [--json OUT]
+                                      [--b-set KEY=VALUE ...]
 
 Runs shielded mpc-qp (the defaults, N = 50) on every shipped closed-loop scenario,
 on us06 and wltc_3b at ``simulation.dt = 0.05`` and on leader_brake with
@@ -65,6 +66,8 @@ def main() -> int:
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--only", default="", help="comma-separated run labels (default: all)")
     ap.add_argument("--json", default=None, help="write every number here")
+    ap.add_argument("--b-set", action="append", default=[], metavar="KEY=VALUE",
+                    help="a scenario override for tree B's runs only (repeatable), e.g. to compare an option")
     args = ap.parse_args()
     trees = {"B": args.b} if args.a is None else {"A": args.a, "B": args.b}
     only = set(filter(None, args.only.split(",")))
@@ -73,7 +76,8 @@ def main() -> int:
     for _ in range(args.repeats):
         for label, scn, extra in runs:
             for t, tree in trees.items():
-                got[label][t].append(_run(tree, scn, extra))
+                more = tuple(args.b_set) if t == "B" else ()
+                got[label][t].append(_run(tree, scn, (*extra, *more)))
     print(f"{'run':24s} tree {'median us':>9s} {'p99 us':>8s} {'max us':>8s} {'>budget':>7s} {'deadl.':>6s} "
           f"{'min_gap':>9s} {'rms_jerk':>9s} {'viol':>4s} {'coll':>4s}")
     for label, _, _ in runs:

@@ -37,6 +37,15 @@ def runs() -> list[tuple[str, str, str, tuple[str, ...]]]:
     return out
 
 
+def _numba_version() -> str:
+    """Numba's version (it compiles mpc-qp's interior point), or "none"."""
+    try:
+        import numba
+    except ImportError:  # pragma: no cover - a machine without numba
+        return "none"
+    return str(getattr(numba, "__version__", "?"))
+
+
 def run_all(duration: float | None = None,
             progress: Callable[[str], None] | None = None) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
     """Run the harness: arrays keyed ``run|array`` and the metadata (counts, versions)."""
@@ -47,7 +56,8 @@ def run_all(duration: float | None = None,
     arrays: dict[str, np.ndarray] = {}
     meta: dict[str, Any] = {"runs": {}, "versions": {
         "python": platform.python_version(), "numpy": np.__version__, "scipy": getattr(scipy, "__version__", "?"),
-        "osqp": getattr(osqp, "__version__", "?"), "casadi": getattr(casadi, "__version__", "?")}}
+        "osqp": getattr(osqp, "__version__", "?"), "casadi": getattr(casadi, "__version__", "?"),
+        "numba": _numba_version()}}
     for key, scn, ctrl, overrides in runs():
         extra = list(overrides)
         if duration is not None:

@@ -4,7 +4,10 @@
 :func:`mpc_acc.tools.regression.run_all`, recorded on the code of issue 12 (the
 interior point became mpc-qp's last resort; the architecture move of issue 11
 before it changed nothing); issue 13 appended to ``leader_brake/minjerk`` its
-colliding sample (the run's first 96 samples unchanged). Regenerate it only for
+colliding sample (the run's first 96 samples unchanged); issue 14 changed mpc-qp's
+``w_a`` and the minjerk driver; issue 12's compiled interior point moved the 6 runs
+with interior-point steps by at most 6e-13 (rounding: the band LU sums in another
+order), with every solve-path count equal. Regenerate it only for
 an intended change of behaviour, and say why in the commit::
 
     python scripts/regression.py --duration 10 --out tests/data/regression_10s.npz

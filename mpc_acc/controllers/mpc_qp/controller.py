@@ -255,7 +255,7 @@ class MpcQpController(Controller):
                 self.paths["ipm"] = IpmPath(self._data, self._memory, o.ipm_max_iter,
                                             calibration=self._calibration_step(config, o, tg_plan),
                                             polish=soft if o.ipm_polish and isinstance(soft, BandedSoftPath) else None,
-                                            backup=backup)
+                                            backup=backup, compiled=o.ipm_compiled)
             else:
                 self.paths["osqp"] = OsqpPath(self._data, self._memory, o, kkt, banded if o.banded else None)
         else:

@@ -41,6 +41,7 @@ import numpy.typing as npt
 import scipy.sparse as sp
 from scipy.linalg.lapack import dgbtrf, dgbtrs
 
+from mpc_acc.controllers.mpc_qp import ipm_kernel
 from mpc_acc.controllers.mpc_qp.banded_layout import kkt_positions
 from mpc_acc.controllers.mpc_qp.layout import QpLayout, RowKind
 
@@ -189,9 +190,14 @@ class BandedIpm:
     ----------
     layout : QpLayout
         The QP's structure.
+    compiled : bool
+        Run the iterations in the compiled kernel (:mod:`~mpc_acc.controllers.mpc_qp.ipm_kernel`)
+        when numba is installed and no polish is asked for; False: always in numpy.
 
     Attributes
     ----------
+    compiled : bool
+        Whether solves without a polish run in the compiled kernel.
     M, kl, ku : int
         Order and bandwidths of the KKT system.
     pairs : list of tuple
@@ -201,8 +207,9 @@ class BandedIpm:
         check ahead of an iteration).
     """
 
-    def __init__(self, layout: QpLayout) -> None:
+    def __init__(self, layout: QpLayout, compiled: bool = True) -> None:
         L = layout
+        self.compiled = compiled and ipm_kernel.AVAILABLE
         N, n, m = L.N, L.n, L.m
         self.n, self.m = n, m
         is_eq = np.zeros(m, dtype=bool)
@@ -401,6 +408,25 @@ class BandedIpm:
         z[:] = z0
         Sx = S.mul(x)
         t[:] = np.maximum(Sx - h, floor)
+        if self.compiled and polish is None:
+            # The same iterations in one compiled call. No clock inside: the iterations that fit
+            # before the deadline at the measured cost of a compiled iteration are its cap.
+            cap, by_clock = max_iter, False
+            if self.iter_cost_s and deadline < math.inf:
+                fit = max(0, int((deadline - time.perf_counter()) / self.iter_cost_s))
+                if fit < cap:
+                    cap, by_clock = fit, True
+            it_k, reason_k, res_k, z_k = ipm_kernel.solve_kernel(
+                self.M, kl, ku, self.shape[0], ab0.reshape(-1, order="F"), flat_h, Hp, G.indptr, G.indices,
+                G.data, S.indptr, S.indices, S.data, St.indptr, St.indices, St.data, Pf.indptr, Pf.indices, Pv,
+                E.indptr, E.indices, Ev, Et.indptr, Et.indices, Etv, q, b, h, var_pos, eq_pos, x, y, z0,
+                floor, cap, stall, EPS_RES, EPS_MU, STALL_MU, STEP_TO_BOUNDARY)
+            if by_clock and reason_k == "iteration cap":
+                reason_k = "deadline"
+            w = np.asarray(np.bincount(sd.row, weights=-sd.sign * z_k, minlength=m), dtype=np.float64)
+            w[eq] = y
+            ok = reason_k == "converged" and math.isfinite(float(x.sum()))
+            return IpmResult(x, w, it_k, ok, reason_k if ok or reason_k != "converged" else "numerical", res_k)
 
         def residuals() -> tuple[FloatArray, FloatArray, FloatArray, float]:
             # With the stationarity's scale: 1 + its largest term (the multipliers of hard rows

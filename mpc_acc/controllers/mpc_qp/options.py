@@ -113,6 +113,9 @@ class RealTime(Options):
         True, doc="hand a solve the interior point fails other than by the deadline (iteration cap, "
         "numerical trouble: the badly scaled QPs of horizons under ~1.5 s) to OSQP with what is left of the "
         "budget; off: such a step commands the certified fallback [-]")
+    ipm_compiled: bool = option(
+        True, doc="run the interior point's iterations in its compiled kernel (numba; about 3x faster than "
+        "numpy at N = 50, the same iterates to rounding); off, or without numba: in numpy [-]")
     ipm_polish: bool = option(
         False, doc="hand the interior point's active set to the soft banded path's exact solve on the way "
         "(the answer is then exact to rounding, a few iterations earlier); off: on us06 at dt = 0.05 the "

@@ -205,7 +205,7 @@ def test_polish_hook_ends_the_method_with_its_answer():
     from mpc_acc.controllers.mpc_qp.ipm import POLISH_MU
 
     ctrl, step, _ = _qp("braking_leader")
-    ipm = BandedIpm(ctrl.layout)
+    ipm = BandedIpm(ctrl.layout, compiled=False)  # a polish runs the numpy iterations: compare like with like
     args = (step.Px, step.Ax, step.q, step.lbd, step.ubd)
     full = ipm.solve(*args)
     asked: list[float] = []

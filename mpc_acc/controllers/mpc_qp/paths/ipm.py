@@ -56,6 +56,8 @@ class IpmPath:
     backup : OsqpPath or None
         Asked when the method fails other than by the deadline; its answer (or
         failure) is the step's.
+    compiled : bool
+        Run the method's iterations compiled (:class:`BandedIpm`'s ``compiled``).
 
     Attributes
     ----------
@@ -76,14 +78,14 @@ class IpmPath:
 
     def __init__(self, step: StepData, memory: SolutionMemory, max_iter: int,
                  calibration: StepData | None = None, polish: BandedSoftPath | None = None,
-                 backup: OsqpPath | None = None) -> None:
+                 backup: OsqpPath | None = None, compiled: bool = True) -> None:
         self._memory = memory
         self._max_iter = max_iter
         self._soft = polish
         self._backup = backup
         self.polished = 0
         self.handed_over = 0
-        self.ipm = BandedIpm(step.layout)
+        self.ipm = BandedIpm(step.layout, compiled=compiled)
         if calibration is not None:
             c = calibration
             self.ipm.calibrate(c.Px, c.Ax, c.q, c.lbd, c.ubd)

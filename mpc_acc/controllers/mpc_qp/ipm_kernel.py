@@ -1,0 +1,308 @@
+r"""The interior point's iterations compiled: one call per solve (numba, when installed).
+
+:class:`~mpc_acc.controllers.mpc_qp.ipm.BandedIpm` runs the same method in numpy,
+one array operation at a time: about 60 calls per iteration whose overhead, not
+their arithmetic, is most of the ~170 us an iteration costs at N = 50. This
+module runs the whole of :meth:`BandedIpm.solve`'s loop in one compiled function:
+the band LU with partial pivoting (LAPACK's unblocked ``dgbtf2`` algorithm, on
+the same ``dgbtrf`` band storage), its two triangular solves, the sparse
+products, the ratio tests and the residual updates. The method is the same:
+the same start, Mehrotra's predictor and corrector with ``sigma = (mu_aff /
+mu)^3``, one step length for primal and dual, the residuals scaled by ``1 - a``
+and recomputed before stopping, the same tolerances, cap and stall rule. Its
+iterates differ from numpy's only by rounding (the LU sums in another order).
+
+numba compiles it on first use and caches the machine code on disk
+(``cache=True``), so only the first process on a machine pays the compilation
+(about 5 s); :data:`AVAILABLE` is False when numba cannot be imported, and the
+numpy method runs instead.
+"""
+
+from __future__ import annotations
+
+import importlib.util
+from types import SimpleNamespace
+from typing import Any
+
+import numpy as np
+
+__all__ = ["AVAILABLE", "REASONS", "kernels", "solve_kernel"]
+
+REASONS = ("converged", "iteration cap", "stalled", "numerical")
+"""The kernel's reason codes 0-3, in :class:`~mpc_acc.controllers.mpc_qp.ipm.IpmResult`'s words."""
+
+AVAILABLE = importlib.util.find_spec("numba") is not None
+"""Whether the compiled kernel can run (numba is imported, and the kernel compiled or loaded from
+its cache, only when a compiled solve first runs: other commands do not pay for it)."""
+
+
+def _csr_mul(indptr: Any, indices: Any, data: Any, v: Any, out: Any) -> None:
+    for i in range(out.size):
+        acc = 0.0
+        for e in range(indptr[i], indptr[i + 1]):
+            acc += data[e] * v[indices[e]]
+        out[i] = acc
+
+
+def _band_lu(ab: Any, M: int, kl: int, ku: int, ld: int, piv: Any) -> bool:
+    # K[r, c] is ab[kv + r - c + c * ld]; LAPACK's dgbtf2: partial pivoting, L's multipliers
+    # below the diagonal, U in the kv = kl + ku superdiagonals (fill-in included).
+    kv = kl + ku
+    ju = 0
+    for j in range(M):
+        km = min(kl, M - 1 - j)
+        col = j * ld
+        jp = 0
+        best = abs(ab[kv + col])
+        for i in range(1, km + 1):
+            v = abs(ab[kv + i + col])
+            if v > best:
+                best = v
+                jp = i
+        piv[j] = j + jp
+        if best == 0.0:
+            return False
+        ju = max(ju, min(j + ku + jp, M - 1))
+        if jp != 0:
+            for c in range(j, ju + 1):
+                p = kv + j - c + c * ld
+                s = kv + j + jp - c + c * ld
+                tmp = ab[p]
+                ab[p] = ab[s]
+                ab[s] = tmp
+        if km > 0:
+            inv = 1.0 / ab[kv + col]
+            for i in range(1, km + 1):
+                ab[kv + i + col] *= inv
+            for c in range(j + 1, ju + 1):
+                f = ab[kv + j - c + c * ld]
+                if f != 0.0:
+                    base = kv + j - c + c * ld
+                    for i in range(1, km + 1):
+                        ab[base + i] -= ab[kv + i + col] * f
+    return True
+
+
+def _band_solve(ab: Any, M: int, kl: int, ku: int, ld: int, piv: Any, b: Any) -> None:
+    kv = kl + ku
+    for j in range(M - 1):
+        p = piv[j]
+        if p != j:
+            tmp = b[j]
+            b[j] = b[p]
+            b[p] = tmp
+        bj = b[j]
+        if bj != 0.0:
+            km = min(kl, M - 1 - j)
+            for i in range(1, km + 1):
+                b[j + i] -= ab[kv + i + j * ld] * bj
+    for j in range(M - 1, -1, -1):
+        b[j] /= ab[kv + j * ld]
+        bj = b[j]
+        if bj != 0.0:
+            top = min(j, kv)
+            for i in range(1, top + 1):
+                b[j - i] -= ab[kv - i + j * ld] * bj
+
+
+def _ratio(v: Any, dv: Any, cap: float) -> float:
+    r = 0.0
+    for i in range(v.size):
+        q = dv[i] / v[i]
+        if q < r:
+            r = q
+    if r >= 0.0:
+        return cap
+    return min(cap, -1.0 / r)
+
+
+def _max_abs(v: Any) -> float:
+    m = 0.0
+    for i in range(v.size):
+        a = abs(v[i])
+        if a > m:
+            m = a
+    return m
+
+
+def _residuals(P_ptr: Any, P_idx: Any, P_val: Any, E_ptr: Any, E_idx: Any, E_val: Any, Et_ptr: Any, Et_idx: Any,
+               Et_val: Any, S_ptr: Any, S_idx: Any, S_val: Any, St_ptr: Any, St_idx: Any, St_val: Any, q: Any,
+               b: Any, h: Any, x: Any, y: Any, z: Any, t: Any, rd: Any, re: Any, ri: Any, tp: Any, te: Any,
+               tzv: Any) -> float:
+    # The stationarity, equality and inequality residuals into rd, re, ri; returns the
+    # stationarity's scale, 1 + its largest term (as BandedIpm.solve).
+    _csr_mul(P_ptr, P_idx, P_val, x, tp)
+    _csr_mul(Et_ptr, Et_idx, Et_val, y, te)
+    _csr_mul(St_ptr, St_idx, St_val, z, tzv)
+    scale = max(_max_abs(tp), _max_abs(te), _max_abs(tzv), _max_abs(q))
+    for i in range(rd.size):
+        rd[i] = tp[i] + q[i] + te[i] - tzv[i]
+    _csr_mul(E_ptr, E_idx, E_val, x, re)
+    for i in range(re.size):
+        re[i] -= b[i]
+    _csr_mul(S_ptr, S_idx, S_val, x, ri)
+    for i in range(ri.size):
+        ri[i] -= h[i] + t[i]
+    return 1.0 + scale
+
+
+def _solve(M: int, kl: int, ku: int, ld: int, ab0: Any, flat_h: Any, Hp: Any,
+           G_ptr: Any, G_idx: Any, G_val: Any, S_ptr: Any, S_idx: Any, S_val: Any,
+           St_ptr: Any, St_idx: Any, St_val: Any, P_ptr: Any, P_idx: Any, P_val: Any,
+           E_ptr: Any, E_idx: Any, E_val: Any, Et_ptr: Any, Et_idx: Any, Et_val: Any,
+           q: Any, b: Any, h: Any, var_pos: Any, eq_pos: Any, x: Any, y: Any, z0: Any,
+           floor: float, max_iter: int, stall: int, eps_res: float, eps_mu: float, stall_mu: float,
+           step_frac: float) -> Any:
+    n = x.size
+    meq = y.size
+    ns = h.size
+    nh = Hp.size
+    tz = np.empty(2 * ns)
+    dtz = np.empty(2 * ns)
+    t = tz[:ns]
+    z = tz[ns:]
+    dt = dtz[:ns]
+    dz = dtz[ns:]
+    z[:] = z0
+    Sx = np.empty(ns)
+    _csr_mul(S_ptr, S_idx, S_val, x, Sx)
+    for i in range(ns):
+        t[i] = max(Sx[i] - h[i], floor)
+    rd = np.empty(n)
+    re = np.empty(meq)
+    ri = np.empty(ns)
+    tp = np.empty(n)
+    te = np.empty(n)
+    tzv = np.empty(n)
+
+    scale_d = _residuals(P_ptr, P_idx, P_val, E_ptr, E_idx, E_val, Et_ptr, Et_idx, Et_val, S_ptr, S_idx, S_val,
+                                 St_ptr, St_idx, St_val, q, b, h, x, y, z, t, rd, re, ri, tp, te, tzv)
+    ab = np.empty(ab0.size)
+    piv = np.empty(M, dtype=np.int64)
+    rhs = np.zeros(M)
+    W = np.empty(ns)
+    GW = np.empty(nh)
+    Wri = np.empty(ns)
+    buf = np.empty(ns)
+    sbuf = np.empty(n)
+    dxv = np.empty(n)
+    Sd = np.empty(ns)
+    rct = np.empty(ns)
+    it = 0
+    reason = 1
+    res = np.inf
+    exact = False
+    while True:
+        mu = 0.0
+        for i in range(ns):
+            mu += t[i] * z[i]
+        mu = mu / ns if ns else 0.0
+        if mu <= eps_mu or exact:
+            scale_d = _residuals(P_ptr, P_idx, P_val, E_ptr, E_idx, E_val, Et_ptr, Et_idx, Et_val, S_ptr, S_idx, S_val,
+                                 St_ptr, St_idx, St_val, q, b, h, x, y, z, t, rd, re, ri, tp, te, tzv)
+            res = max(_max_abs(rd) / scale_d, _max_abs(re), _max_abs(ri), mu * (eps_res / eps_mu))
+            if res <= eps_res:
+                reason = 0
+                break
+            exact = True
+        if it >= max_iter:
+            reason = 1
+            break
+        if stall > 0 and it >= stall and mu > stall_mu:
+            reason = 2
+            break
+        it += 1
+        for i in range(ns):
+            W[i] = z[i] / t[i]
+        ab[:] = ab0
+        _csr_mul(G_ptr, G_idx, G_val, W, GW)
+        for e in range(nh):
+            ab[flat_h[e]] = Hp[e] + GW[e]
+        if not _band_lu(ab, M, kl, ku, ld, piv):
+            reason = 3
+            break
+        for i in range(meq):
+            rhs[eq_pos[i]] = -re[i]
+        for i in range(ns):
+            Wri[i] = W[i] * ri[i]
+            buf[i] = Wri[i] + z[i]
+        _csr_mul(St_ptr, St_idx, St_val, buf, sbuf)
+        for i in range(n):
+            rhs[var_pos[i]] = -rd[i] - sbuf[i]
+        _band_solve(ab, M, kl, ku, ld, piv, rhs)
+        for i in range(n):
+            dxv[i] = rhs[var_pos[i]]
+        _csr_mul(S_ptr, S_idx, S_val, dxv, Sd)
+        for i in range(ns):
+            dt[i] = Sd[i] + ri[i]
+            dz[i] = -z[i] - W[i] * dt[i]
+        aa = _ratio(tz, dtz, 1.0)
+        mu_aff = 0.0
+        for i in range(ns):
+            mu_aff += (t[i] + aa * dt[i]) * (z[i] + aa * dz[i])
+        mu_aff /= ns
+        sigma = (mu_aff / mu) ** 3 if mu > 0.0 else 0.0
+        for i in range(ns):
+            rct[i] = (sigma * mu - dt[i] * dz[i]) / t[i] - z[i]
+            buf[i] = Wri[i] - rct[i]
+        _csr_mul(St_ptr, St_idx, St_val, buf, sbuf)
+        for i in range(meq):
+            rhs[eq_pos[i]] = -re[i]
+        for i in range(n):
+            rhs[var_pos[i]] = -rd[i] - sbuf[i]
+        _band_solve(ab, M, kl, ku, ld, piv, rhs)
+        finite = True
+        for i in range(n):
+            dxv[i] = rhs[var_pos[i]]
+            if not np.isfinite(dxv[i]):
+                finite = False
+        _csr_mul(S_ptr, S_idx, S_val, dxv, Sd)
+        for i in range(ns):
+            dt[i] = Sd[i] + ri[i]
+            dz[i] = rct[i] - W[i] * dt[i]
+        a = step_frac * _ratio(tz, dtz, 1.0 / step_frac)
+        if not np.isfinite(a) or not finite:
+            reason = 3
+            break
+        for i in range(n):
+            x[i] += a * dxv[i]
+        for i in range(meq):
+            y[i] += a * rhs[eq_pos[i]]
+        for i in range(2 * ns):
+            tz[i] += a * dtz[i]
+        keep = 1.0 - a
+        for i in range(n):
+            rd[i] *= keep
+        for i in range(meq):
+            re[i] *= keep
+        for i in range(ns):
+            ri[i] *= keep
+    return it, reason, res, z.copy()
+
+
+_KERNELS: SimpleNamespace | None = None
+
+
+def kernels() -> SimpleNamespace:
+    """The compiled functions (``band_lu``, ``band_solve``, ``solve``), compiled or loaded on first call."""
+    global _KERNELS
+    if _KERNELS is None:
+        import numba
+
+        jit = numba.njit(cache=True, nogil=True)
+        # Each function calls the others through this module's globals: rebind them compiled.
+        g = globals()
+        for name in ("_csr_mul", "_band_lu", "_band_solve", "_ratio", "_max_abs", "_residuals", "_solve"):
+            g[name] = jit(g[name])
+        _KERNELS = SimpleNamespace(band_lu=g["_band_lu"], band_solve=g["_band_solve"], solve=g["_solve"])
+    return _KERNELS
+
+
+def solve_kernel(*args: Any) -> tuple[int, str, float, np.ndarray]:
+    """Run the compiled loop (``x`` and ``y`` in the arguments are updated in place).
+
+    Returns ``(iterations, reason, residual, z)``; the arguments are those of the
+    private ``_solve``, assembled by :meth:`~mpc_acc.controllers.mpc_qp.ipm.BandedIpm.solve`.
+    """
+    it, code, res, z = kernels().solve(*args)
+    return int(it), REASONS[int(code)], float(res), z
