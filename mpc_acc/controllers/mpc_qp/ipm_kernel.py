@@ -14,8 +14,11 @@ iterates differ from numpy's only by rounding (the LU sums in another order).
 
 numba compiles it on first use and caches the machine code on disk
 (``cache=True``), so only the first process on a machine pays the compilation
-(about 5 s); :data:`AVAILABLE` is False when numba cannot be imported, and the
-numpy method runs instead.
+(10-14 s measured on 2 vCPUs); later processes load it, which with numba's own
+start-up costs 0.5-0.9 s once per process, when the first mpc-qp controller is
+built (its iteration cost is measured then), never inside the loop.
+:data:`AVAILABLE` is False when numba cannot be imported, and the numpy method
+runs instead.
 """
 
 from __future__ import annotations

@@ -30,6 +30,12 @@ WARM_ITER = 20
 """Iterations after which a warm start still far from converging (``STALL_MU``) starts again cold
 (warm starts converge in 5-16, p99 16, max 24, on 1,043 measured QPs; a stalled one not at all)."""
 
+WARM_CAP = 25
+"""Iterations a warm start may take at most before the method starts again cold (its converged
+solves take 5-16, p99 16, max 24 on the 1,043 QPs above; outside the envelope, behind a leader
+braking at 10 m/s^2, warm starts below ``STALL_MU`` at 20 iterations then failed at 35, 57 and
+100 iterations, 2-6 ms, where the cold start converges in about 25)."""
+
 _STATUS = {"iteration cap": SolveStatus.IPM_CAP, "stalled": SolveStatus.IPM_CAP, "numerical": SolveStatus.IPM_NUMERICAL,
            "deadline": SolveStatus.DEADLINE}
 
@@ -120,8 +126,8 @@ class IpmPath:
                     return None
                 return sol.z - step.z_ref, y
         args = (step.Px, step.Ax, step.q, step.lbd, step.ubd)
-        r = self.ipm.solve(*args, warm, max_iter=cap, deadline=deadline, polish=polish,
-                           stall=WARM_ITER if warm is not None else 0)
+        r = self.ipm.solve(*args, warm, max_iter=min(cap, WARM_CAP) if warm is not None else cap,
+                           deadline=deadline, polish=polish, stall=WARM_ITER if warm is not None else 0)
         if r.reason in ("stalled", "numerical", "iteration cap") and warm is not None:
             # A warm start that stalls (one stress case of 2000: 200 iterations without
             # converging, 17 cold): start again cold, with the whole iteration cap that the
