@@ -7,7 +7,9 @@ before it changed nothing); issue 13 appended to ``leader_brake/minjerk`` its
 colliding sample (the run's first 96 samples unchanged); issue 14 changed mpc-qp's
 ``w_a`` and the minjerk driver; issue 12's compiled interior point moved the 6 runs
 with interior-point steps by at most 6e-13 (rounding: the band LU sums in another
-order), with every solve-path count equal. Regenerate it only for
+order), with every solve-path count equal; mpc-nlp's ``max_iter`` 100 -> 300 (issue
+13) moved leader_brake/mpc-nlp and us06/mpc-nlp by at most 8e-13 (one step each
+converges warm instead of after a cold retry). Regenerate it only for
 an intended change of behaviour, and say why in the commit::
 
     python scripts/regression.py --duration 10 --out tests/data/regression_10s.npz

@@ -93,7 +93,11 @@ class MpcNlpOptions(Options):
         "interpolated", choices=JERK_OUTPUTS,
         doc="uniform stages: the jerk over [0, dt] interpolated between stage means, or the first stage's")
     tol: float = option(1e-8, lo=0.0, hi=1e-2, lo_open=True, hi_open=True, doc="IPOPT's tol [-]")
-    max_iter: int = option(100, lo=1, doc="IPOPT's max_iter [-]")
+    # 300, not 100: in 2,000 stress cases per lag, 458 of 462 failed steps were IPOPT at max_iter
+    # 100, warm and cold, in bursts in 25 cases (a failed step's fallback makes the next warm
+    # start worse); at 300 the 9 worst cases had 4 failures instead of 442, and ran faster. The
+    # CPU-time budget (step_budget), not the iteration count, bounds a step's time.
+    max_iter: int = option(300, lo=1, doc="IPOPT's max_iter [-]")
     # IPOPT at max_iter took 0.6-1.5 s of CPU in one step (N = 400): without a limit one failed
     # solve costs many control periods. mpc-nlp is not the real-time law (median 5-13 ms, p99
     # 27-141 ms at N = 50; a cold hard approach 30-50 ms): the default budget is two periods,
