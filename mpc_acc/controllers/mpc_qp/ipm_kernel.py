@@ -128,22 +128,22 @@ def _max_abs(v: Any) -> float:
     return m
 
 
-def _residuals(P_ptr: Any, P_idx: Any, P_val: Any, E_ptr: Any, E_idx: Any, E_val: Any, Et_ptr: Any, Et_idx: Any,
-               Et_val: Any, S_ptr: Any, S_idx: Any, S_val: Any, St_ptr: Any, St_idx: Any, St_val: Any, q: Any,
-               b: Any, h: Any, x: Any, y: Any, z: Any, t: Any, rd: Any, re: Any, ri: Any, tp: Any, te: Any,
-               tzv: Any) -> float:
+def _residuals(P: Any, E: Any, Et: Any, S: Any, St: Any, q: Any, b: Any, h: Any, x: Any, y: Any, z: Any,
+               t: Any, rd: Any, re: Any, ri: Any, work: Any) -> float:
     # The stationarity, equality and inequality residuals into rd, re, ri; returns the
-    # stationarity's scale, 1 + its largest term (as BandedIpm.solve).
-    _csr_mul(P_ptr, P_idx, P_val, x, tp)
-    _csr_mul(Et_ptr, Et_idx, Et_val, y, te)
-    _csr_mul(St_ptr, St_idx, St_val, z, tzv)
+    # stationarity's scale, 1 + its largest term (as BandedIpm.solve). P, E, Et, S, St are
+    # (indptr, indices, data) of the CSR matrices; work holds three scratch vectors of size n.
+    tp, te, tzv = work
+    _csr_mul(P[0], P[1], P[2], x, tp)
+    _csr_mul(Et[0], Et[1], Et[2], y, te)
+    _csr_mul(St[0], St[1], St[2], z, tzv)
     scale = max(_max_abs(tp), _max_abs(te), _max_abs(tzv), _max_abs(q))
     for i in range(rd.size):
         rd[i] = tp[i] + q[i] + te[i] - tzv[i]
-    _csr_mul(E_ptr, E_idx, E_val, x, re)
+    _csr_mul(E[0], E[1], E[2], x, re)
     for i in range(re.size):
         re[i] -= b[i]
-    _csr_mul(S_ptr, S_idx, S_val, x, ri)
+    _csr_mul(S[0], S[1], S[2], x, ri)
     for i in range(ri.size):
         ri[i] -= h[i] + t[i]
     return 1.0 + scale
@@ -174,12 +174,11 @@ def _solve(M: int, kl: int, ku: int, ld: int, ab0: Any, flat_h: Any, Hp: Any,
     rd = np.empty(n)
     re = np.empty(meq)
     ri = np.empty(ns)
-    tp = np.empty(n)
-    te = np.empty(n)
-    tzv = np.empty(n)
+    work = (np.empty(n), np.empty(n), np.empty(n))
+    mats = ((P_ptr, P_idx, P_val), (E_ptr, E_idx, E_val), (Et_ptr, Et_idx, Et_val), (S_ptr, S_idx, S_val),
+            (St_ptr, St_idx, St_val))
 
-    scale_d = _residuals(P_ptr, P_idx, P_val, E_ptr, E_idx, E_val, Et_ptr, Et_idx, Et_val, S_ptr, S_idx, S_val,
-                                 St_ptr, St_idx, St_val, q, b, h, x, y, z, t, rd, re, ri, tp, te, tzv)
+    scale_d = _residuals(*mats, q, b, h, x, y, z, t, rd, re, ri, work)
     ab = np.empty(ab0.size)
     piv = np.empty(M, dtype=np.int64)
     rhs = np.zeros(M)
@@ -201,8 +200,7 @@ def _solve(M: int, kl: int, ku: int, ld: int, ab0: Any, flat_h: Any, Hp: Any,
             mu += t[i] * z[i]
         mu = mu / ns if ns else 0.0
         if mu <= eps_mu or exact:
-            scale_d = _residuals(P_ptr, P_idx, P_val, E_ptr, E_idx, E_val, Et_ptr, Et_idx, Et_val, S_ptr, S_idx, S_val,
-                                 St_ptr, St_idx, St_val, q, b, h, x, y, z, t, rd, re, ri, tp, te, tzv)
+            scale_d = _residuals(*mats, q, b, h, x, y, z, t, rd, re, ri, work)
             res = max(_max_abs(rd) / scale_d, _max_abs(re), _max_abs(ri), mu * (eps_res / eps_mu))
             if res <= eps_res:
                 reason = 0
