@@ -423,10 +423,7 @@ class BandedIpm:
                 floor, cap, stall, EPS_RES, EPS_MU, STALL_MU, STEP_TO_BOUNDARY)
             if by_clock and reason_k == "iteration cap":
                 reason_k = "deadline"
-            w = np.asarray(np.bincount(sd.row, weights=-sd.sign * z_k, minlength=m), dtype=np.float64)
-            w[eq] = y
-            ok = reason_k == "converged" and math.isfinite(float(x.sum()))
-            return IpmResult(x, w, it_k, ok, reason_k if ok or reason_k != "converged" else "numerical", res_k)
+            return self._result(sd, x, y, z_k, it_k, reason_k, res_k)
 
         def residuals() -> tuple[FloatArray, FloatArray, FloatArray, float]:
             # With the stationarity's scale: 1 + its largest term (the multipliers of hard rows
@@ -516,8 +513,13 @@ class BandedIpm:
             rd *= keep
             re *= keep
             ri *= keep
-        w = np.asarray(np.bincount(sd.row, weights=-sd.sign * z, minlength=m), dtype=np.float64)
-        w[eq] = y
+        return self._result(sd, x, y, z, it, reason, res)
+
+    def _result(self, sd: _Sides, x: FloatArray, y: FloatArray, z: FloatArray, it: int, reason: str,
+                res: float) -> IpmResult:
+        """The result, with the dual in OSQP's convention (a converged but non-finite point is "numerical")."""
+        w = np.asarray(np.bincount(sd.row, weights=-sd.sign * z, minlength=self.m), dtype=np.float64)
+        w[self.eq] = y
         ok = reason == "converged" and math.isfinite(float(x.sum()))
         return IpmResult(x, w, it, ok, reason if ok or reason != "converged" else "numerical", res)
 
