@@ -9,7 +9,9 @@ colliding sample (the run's first 96 samples unchanged); issue 14 changed mpc-qp
 with interior-point steps by at most 6e-13 (rounding: the band LU sums in another
 order), with every solve-path count equal; mpc-nlp's ``max_iter`` 100 -> 300 (issue
 13) moved leader_brake/mpc-nlp and us06/mpc-nlp by at most 8e-13 (one step each
-converges warm instead of after a cold retry). Regenerate it only for
+converges warm instead of after a cold retry); issue 12's Riccati factorisation of
+the interior point's Newton system moved the 7 runs with interior-point steps by at
+most 1.5e-13, every solve-path count equal. Regenerate it only for
 an intended change of behaviour, and say why in the commit::
 
     python scripts/regression.py --duration 10 --out tests/data/regression_10s.npz

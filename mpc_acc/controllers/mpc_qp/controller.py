@@ -255,7 +255,8 @@ class MpcQpController(Controller):
                 self.paths["ipm"] = IpmPath(self._data, self._memory, o.ipm_max_iter,
                                             calibration=self._calibration_step(config, o, tg_plan),
                                             polish=soft if o.ipm_polish and isinstance(soft, BandedSoftPath) else None,
-                                            backup=backup, compiled=o.ipm_compiled)
+                                            backup=backup, compiled=o.ipm_compiled,
+                                            riccati=o.ipm_riccati)
             else:
                 self.paths["osqp"] = OsqpPath(self._data, self._memory, o, kkt, banded if o.banded else None)
         else:

@@ -179,6 +179,82 @@ class _Sides:
         self.G = _Csr(sp.csr_matrix((g_v, (g_r, g_c)), shape=(len(pair_index), self.count)))
 
 
+class _RiccatiMaps:
+    """Where the Newton system sits in the stage form of the compiled Riccati factorisation.
+
+    The Hessian's entries go to per-stage blocks: ``Hx[k]`` (5 x 5, over ``gap_k,
+    v_k, a_k, s_k, sigma_k``; stage 0 has no slacks, their diagonal a constant 1)
+    and ``Hu[k]`` (the jerk ``u_k``); the equality rows give ``x_0 = b_0`` and
+    ``x_{k+1} + F_k x_k + G_k u_k = b_k``. :attr:`ok` is False when the layout does
+    not have that structure (a Hessian entry across stages or between the two
+    slacks, an equality row on other variables, or a coefficient of ``x_{k+1}``
+    other than 1); the band LU then factorises the system.
+    """
+
+    __slots__ = ("F_src", "G_src", "N", "hs0", "ok", "one_src", "slot", "vu", "vx")
+
+    def __init__(self, L: QpLayout, pairs: list[tuple[int, int]], E: _Csr, E_src: IntArray) -> None:
+        N = L.N
+        self.N = N
+
+        def loc(i: int) -> tuple[bool, int, int]:
+            """(is a stage variable, stage, local index 0-4) or (False, k, 0) for the jerk u_k."""
+            if i < L.nx:
+                return True, i // 3, i % 3
+            if i < L.isg:
+                return False, i - L.iu, 0
+            if i < L.isv:
+                return True, i - L.isg + 1, 3
+            return True, i - L.isv + 1, 4
+
+        ok = True
+        slot = np.zeros(len(pairs), dtype=np.intp)
+        for e, (i, j) in enumerate(pairs):
+            (xi, ki, li), (xj, kj, lj) = loc(i), loc(j)
+            if xi and xj and ki == kj and {li, lj} != {3, 4}:
+                slot[e] = 25 * ki + 5 * li + lj
+            elif not xi and not xj and ki == kj:
+                slot[e] = 25 * (N + 1) + ki
+            else:
+                ok = False
+        self.hs0 = np.zeros(25 * (N + 1) + N)
+        self.hs0[[18, 24]] = 1.0  # stage 0's absent slacks: a unit diagonal, never coupled
+        self.vx = np.full((N + 1, 5), -1, dtype=np.intp)
+        for k in range(N + 1):
+            self.vx[k, :3] = 3 * k + np.arange(3)
+            if k > 0:
+                self.vx[k, 3:] = (L.isg + k - 1, L.isv + k - 1)
+        self.vu = L.iu + np.arange(N, dtype=np.intp)
+        self.F_src = np.full((N, 3, 3), -1, dtype=np.intp)
+        self.G_src = np.full((N, 3), -1, dtype=np.intp)
+        one: list[int] = []
+        ok = ok and E.shape[0] == 3 + 3 * N
+        for r in range(E.shape[0]):
+            for e in range(E.indptr[r], E.indptr[r + 1]):
+                is_x, k, li = loc(int(E.indices[e]))
+                src = int(E_src[e])
+                kd, c = divmod(r - 3, 3)
+                if r < 3:
+                    ok = ok and is_x and k == 0 and li == r
+                    one.append(src)
+                elif is_x and k == kd + 1 and li == c:
+                    one.append(src)
+                elif is_x and k == kd and li < 3:
+                    self.F_src[kd, c, li] = src
+                elif not is_x and k == kd:
+                    self.G_src[kd, c] = src
+                else:
+                    ok = False
+        self.one_src = np.asarray(one, dtype=np.intp)
+        self.slot = slot
+        self.ok = ok
+
+    def dynamics(self, Ax: FloatArray) -> tuple[FloatArray, FloatArray, bool]:
+        """``(F, G, ok)`` of the step's A values (ok: every coefficient of ``x_{k+1}`` and ``x_0`` is 1)."""
+        ext = np.append(Ax, 0.0)  # index -1: an entry that is not in A
+        return ext[self.F_src], ext[self.G_src], bool(np.all(Ax[self.one_src] == 1.0))
+
+
 class BandedIpm:
     """Mehrotra's predictor-corrector on the banded KKT system of one :class:`QpLayout`.
 
@@ -193,11 +269,17 @@ class BandedIpm:
     compiled : bool
         Run the iterations in the compiled kernel (:mod:`~mpc_acc.controllers.mpc_qp.ipm_kernel`)
         when numba is installed and no polish is asked for; False: always in numpy.
+    riccati : bool
+        In the compiled kernel, factorise the Newton system by a Riccati recursion over
+        the stages (:class:`_RiccatiMaps`) instead of the band LU; False: the band LU.
 
     Attributes
     ----------
     compiled : bool
         Whether solves without a polish run in the compiled kernel.
+    riccati : bool
+        Whether the compiled kernel factorises by the Riccati recursion (the layout has the
+        stage structure it needs).
     M, kl, ku : int
         Order and bandwidths of the KKT system.
     pairs : list of tuple
@@ -207,7 +289,7 @@ class BandedIpm:
         check ahead of an iteration).
     """
 
-    def __init__(self, layout: QpLayout, compiled: bool = True) -> None:
+    def __init__(self, layout: QpLayout, compiled: bool = True, riccati: bool = True) -> None:
         L = layout
         self.compiled = compiled and ipm_kernel.AVAILABLE
         N, n, m = L.N, L.n, L.m
@@ -300,6 +382,10 @@ class BandedIpm:
                                                                    np.zeros(0), np.zeros(0))
         self._ab = np.zeros(self.shape, order="F")
         self._abf = self._ab.reshape(-1, order="F")  # a view (column-major)
+        self._ric = _RiccatiMaps(L, self.pairs, self._E, self._E_src)
+        self.riccati = bool(self.compiled and riccati and self._ric.ok)
+        self._dyn_key: FloatArray | None = None
+        self._dyn: tuple[FloatArray, FloatArray, bool] = (np.zeros((N, 3, 3)), np.zeros((N, 3)), False)
         self.iter_cost_s = 0.0
 
     # ------------------------------------------------------------ per-step values
@@ -416,11 +502,17 @@ class BandedIpm:
                 fit = max(0, int((deadline - time.perf_counter()) / self.iter_cost_s))
                 if fit < cap:
                     cap, by_clock = fit, True
+            rm = self._ric
+            if self._dyn_key is not Ax:
+                self._dyn = rm.dynamics(Ax)
+                self._dyn_key = Ax
+            Fd, Gd, dyn_ok = self._dyn
             it_k, reason_k, res_k, z_k = ipm_kernel.solve_kernel(
                 self.M, kl, ku, self.shape[0], ab0.reshape(-1, order="F"), flat_h, Hp, G.indptr, G.indices,
                 G.data, S.indptr, S.indices, S.data, St.indptr, St.indices, St.data, Pf.indptr, Pf.indices, Pv,
                 E.indptr, E.indices, Ev, Et.indptr, Et.indices, Etv, q, b, h, var_pos, eq_pos, x, y, z0,
-                floor, cap, stall, EPS_RES, EPS_MU, STALL_MU, STEP_TO_BOUNDARY)
+                floor, cap, stall, EPS_RES, EPS_MU, STALL_MU, STEP_TO_BOUNDARY,
+                self.riccati and dyn_ok, rm.N, rm.slot, rm.hs0, rm.vx, rm.vu, Fd, Gd)
             if by_clock and reason_k == "iteration cap":
                 reason_k = "deadline"
             return self._result(sd, x, y, z_k, it_k, reason_k, res_k)

@@ -108,6 +108,126 @@ def _band_solve(ab: Any, M: int, kl: int, ku: int, ld: int, piv: Any, b: Any) ->
                 b[j - i] -= ab[kv - i + j * ld] * bj
 
 
+def _ric_factor(N: int, Hx: Any, Hu: Any, F: Any, G: Any, P: Any, Kv: Any, FtPG: Any, rt: Any) -> bool:
+    # The Newton system's matrix as an LQ problem (see riccati_solve): the slacks eliminated
+    # from each stage block (Q_k = H_xx - h_s h_s'/H_ss - h_sigma h_sigma'/H_sigmasigma), then
+    # the backward recursion P_N = Q_N, P_k = Q_k + F'P'F - (F'P'G)(G'P'F)/r, r = R_k + G'P'G.
+    for k in range(N + 1):
+        ds = Hx[k, 3, 3]
+        dv = Hx[k, 4, 4]
+        if not (ds > 0.0 and dv > 0.0):
+            return False
+        for i in range(3):
+            for j in range(3):
+                P[k, i, j] = Hx[k, i, j] - Hx[k, i, 3] * Hx[k, 3, j] / ds - Hx[k, i, 4] * Hx[k, 4, j] / dv
+    PF = np.empty((3, 3))
+    PG = np.empty(3)
+    for k in range(N - 1, -1, -1):
+        r = Hu[k]
+        for i in range(3):
+            acc = 0.0
+            for j in range(3):
+                acc += P[k + 1, i, j] * G[k, j]
+            PG[i] = acc
+            r += G[k, i] * acc
+        if not (r > 0.0) or not np.isfinite(r):
+            return False
+        rt[k] = r
+        for i in range(3):
+            acc = 0.0
+            for j in range(3):
+                acc += F[k, j, i] * PG[j]
+            FtPG[k, i] = acc
+            Kv[k, i] = acc / r
+        for i in range(3):
+            for j in range(3):
+                acc = 0.0
+                for m in range(3):
+                    acc += P[k + 1, i, m] * F[k, m, j]
+                PF[i, j] = acc
+        for i in range(3):
+            for j in range(3):
+                acc = 0.0
+                for m in range(3):
+                    acc += F[k, m, i] * PF[m, j]
+                P[k, i, j] += acc - FtPG[k, i] * Kv[k, j]
+    return True
+
+
+def _ric_solve(N: int, Hx: Any, F: Any, G: Any, P: Any, Kv: Any, FtPG: Any, rt: Any, vx: Any, vu: Any,
+               var_pos: Any, eq_pos: Any, rhs: Any, pw: Any, kap: Any) -> None:
+    # Solve [[H, E'], [E, 0]] [dx; dy] = [a; b] in place: a at rhs[var_pos], b at rhs[eq_pos] (the
+    # band system's storage, so that the loop reads the solution where it reads the band solve's).
+    # E: x_0 = b_init; x_{k+1} + F_k x_k + G_k u_k = b_k. Backward: the multiplier of the row
+    # that defines x_k is p_k - P_k x_k; forward: u_k = kappa_k - K_k x_k and the dynamics.
+    ax = np.empty(3)
+    c = np.empty(3)
+    x = np.empty(3)
+    xn = np.empty(3)
+    for k in range(N, -1, -1):
+        for i in range(3):
+            v = rhs[var_pos[vx[k, i]]]
+            if vx[k, 3] >= 0:
+                v -= Hx[k, i, 3] * rhs[var_pos[vx[k, 3]]] / Hx[k, 3, 3]
+            if vx[k, 4] >= 0:
+                v -= Hx[k, i, 4] * rhs[var_pos[vx[k, 4]]] / Hx[k, 4, 4]
+            ax[i] = v
+        if k == N:
+            for i in range(3):
+                pw[N, i] = ax[i]
+            continue
+        e0 = 3 + 3 * k
+        for i in range(3):
+            acc = pw[k + 1, i]
+            for j in range(3):
+                acc -= P[k + 1, i, j] * rhs[eq_pos[e0 + j]]
+            c[i] = acc
+        ku = rhs[var_pos[vu[k]]]
+        for i in range(3):
+            ku -= G[k, i] * c[i]
+        ku /= rt[k]
+        kap[k] = ku
+        for i in range(3):
+            acc = ax[i] - FtPG[k, i] * ku
+            for j in range(3):
+                acc -= F[k, j, i] * c[j]
+            pw[k, i] = acc
+    for i in range(3):
+        x[i] = rhs[eq_pos[i]]
+    for i in range(3):
+        acc = pw[0, i]
+        for j in range(3):
+            acc -= P[0, i, j] * x[j]
+        rhs[eq_pos[i]] = acc
+        rhs[var_pos[vx[0, i]]] = x[i]
+    for k in range(N):
+        u = kap[k]
+        for i in range(3):
+            u -= Kv[k, i] * x[i]
+        e0 = 3 + 3 * k
+        for i in range(3):
+            acc = rhs[eq_pos[e0 + i]] - G[k, i] * u
+            for j in range(3):
+                acc -= F[k, i, j] * x[j]
+            xn[i] = acc
+        for i in range(3):
+            acc = pw[k + 1, i]
+            for j in range(3):
+                acc -= P[k + 1, i, j] * xn[j]
+            rhs[eq_pos[e0 + i]] = acc
+        rhs[var_pos[vu[k]]] = u
+        for s in range(3, 5):
+            col = vx[k + 1, s]
+            if col >= 0:
+                acc = rhs[var_pos[col]]
+                for i in range(3):
+                    acc -= Hx[k + 1, s, i] * xn[i]
+                rhs[var_pos[col]] = acc / Hx[k + 1, s, s]
+        for i in range(3):
+            rhs[var_pos[vx[k + 1, i]]] = xn[i]
+            x[i] = xn[i]
+
+
 def _ratio(v: Any, dv: Any, cap: float) -> float:
     r = 0.0
     for i in range(v.size):
@@ -155,7 +275,7 @@ def _solve(M: int, kl: int, ku: int, ld: int, ab0: Any, flat_h: Any, Hp: Any,
            E_ptr: Any, E_idx: Any, E_val: Any, Et_ptr: Any, Et_idx: Any, Et_val: Any,
            q: Any, b: Any, h: Any, var_pos: Any, eq_pos: Any, x: Any, y: Any, z0: Any,
            floor: float, max_iter: int, stall: int, eps_res: float, eps_mu: float, stall_mu: float,
-           step_frac: float) -> Any:
+           step_frac: float, ric: bool, N: int, slot: Any, hs0: Any, vx: Any, vu: Any, Fd: Any, Gd: Any) -> Any:
     n = x.size
     meq = y.size
     ns = h.size
@@ -190,6 +310,16 @@ def _solve(M: int, kl: int, ku: int, ld: int, ab0: Any, flat_h: Any, Hp: Any,
     dxv = np.empty(n)
     Sd = np.empty(ns)
     rct = np.empty(ns)
+    nb = hs0.size
+    hs = np.empty(nb)
+    Hx = hs[:(N + 1) * 25].reshape((N + 1, 5, 5))
+    Hu = hs[(N + 1) * 25:]
+    Pr = np.empty((N + 1, 3, 3))
+    Kv = np.empty((max(N, 1), 3))
+    FtPG = np.empty((max(N, 1), 3))
+    rt = np.empty(max(N, 1))
+    pw = np.empty((N + 1, 3))
+    kap = np.empty(max(N, 1))
     it = 0
     reason = 1
     res = np.inf
@@ -215,13 +345,21 @@ def _solve(M: int, kl: int, ku: int, ld: int, ab0: Any, flat_h: Any, Hp: Any,
         it += 1
         for i in range(ns):
             W[i] = z[i] / t[i]
-        ab[:] = ab0
         _csr_mul(G_ptr, G_idx, G_val, W, GW)
-        for e in range(nh):
-            ab[flat_h[e]] = Hp[e] + GW[e]
-        if not _band_lu(ab, M, kl, ku, ld, piv):
-            reason = 3
-            break
+        if ric:
+            hs[:] = hs0
+            for e in range(nh):
+                hs[slot[e]] = Hp[e] + GW[e]
+            if not _ric_factor(N, Hx, Hu, Fd, Gd, Pr, Kv, FtPG, rt):
+                reason = 3
+                break
+        else:
+            ab[:] = ab0
+            for e in range(nh):
+                ab[flat_h[e]] = Hp[e] + GW[e]
+            if not _band_lu(ab, M, kl, ku, ld, piv):
+                reason = 3
+                break
         for i in range(meq):
             rhs[eq_pos[i]] = -re[i]
         for i in range(ns):
@@ -230,7 +368,10 @@ def _solve(M: int, kl: int, ku: int, ld: int, ab0: Any, flat_h: Any, Hp: Any,
         _csr_mul(St_ptr, St_idx, St_val, buf, sbuf)
         for i in range(n):
             rhs[var_pos[i]] = -rd[i] - sbuf[i]
-        _band_solve(ab, M, kl, ku, ld, piv, rhs)
+        if ric:
+            _ric_solve(N, Hx, Fd, Gd, Pr, Kv, FtPG, rt, vx, vu, var_pos, eq_pos, rhs, pw, kap)
+        else:
+            _band_solve(ab, M, kl, ku, ld, piv, rhs)
         for i in range(n):
             dxv[i] = rhs[var_pos[i]]
         _csr_mul(S_ptr, S_idx, S_val, dxv, Sd)
@@ -251,7 +392,10 @@ def _solve(M: int, kl: int, ku: int, ld: int, ab0: Any, flat_h: Any, Hp: Any,
             rhs[eq_pos[i]] = -re[i]
         for i in range(n):
             rhs[var_pos[i]] = -rd[i] - sbuf[i]
-        _band_solve(ab, M, kl, ku, ld, piv, rhs)
+        if ric:
+            _ric_solve(N, Hx, Fd, Gd, Pr, Kv, FtPG, rt, vx, vu, var_pos, eq_pos, rhs, pw, kap)
+        else:
+            _band_solve(ab, M, kl, ku, ld, piv, rhs)
         finite = True
         for i in range(n):
             dxv[i] = rhs[var_pos[i]]
@@ -293,9 +437,11 @@ def kernels() -> SimpleNamespace:
         jit = numba.njit(cache=True, nogil=True)
         # Each function calls the others through this module's globals: rebind them compiled.
         g = globals()
-        for name in ("_csr_mul", "_band_lu", "_band_solve", "_ratio", "_max_abs", "_residuals", "_solve"):
+        for name in ("_csr_mul", "_band_lu", "_band_solve", "_ric_factor", "_ric_solve", "_ratio", "_max_abs",
+                     "_residuals", "_solve"):
             g[name] = jit(g[name])
-        _KERNELS = SimpleNamespace(band_lu=g["_band_lu"], band_solve=g["_band_solve"], solve=g["_solve"])
+        _KERNELS = SimpleNamespace(band_lu=g["_band_lu"], band_solve=g["_band_solve"], ric_factor=g["_ric_factor"],
+                                   ric_solve=g["_ric_solve"], solve=g["_solve"])
     return _KERNELS
 
 

@@ -116,6 +116,11 @@ class RealTime(Options):
     ipm_compiled: bool = option(
         True, doc="run the interior point's iterations in its compiled kernel (numba; about 3x faster than "
         "numpy at N = 50, the same iterates to rounding); off, or without numba: in numpy [-]")
+    ipm_riccati: bool = option(
+        True, doc="in the compiled kernel, factorise the Newton system by a Riccati recursion over the stages "
+        "(the slacks eliminated per stage: 3 states, 1 input) instead of the band LU: the same iterates to "
+        "rounding, ~2.5x cheaper an iteration at N = 50, and it solves badly scaled QPs of short horizons on "
+        "which the band LU fails; off: the band LU [-]")
     ipm_polish: bool = option(
         False, doc="hand the interior point's active set to the soft banded path's exact solve on the way "
         "(the answer is then exact to rounding, a few iterations earlier); off: on us06 at dt = 0.05 the "

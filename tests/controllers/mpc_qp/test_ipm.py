@@ -246,9 +246,9 @@ def test_polished_closed_loop_matches_the_unpolished_one():
 @pytest.mark.parametrize("backup", [True, False])
 def test_a_solve_the_method_fails_is_handed_to_osqp(backup):
     # N = 5 stretched to a far arrival (12 s stages) while braking below a_min: a badly scaled
-    # QP (terminal weights ~1e7 against jerk weights ~0.2) on which the interior point fails;
-    # with the backup OSQP answers it, at clarabel's optimum.
-    ctrl = MpcQpController(_cfg(5, ipm_backup=backup))
+    # QP (terminal weights ~1e7 against jerk weights ~0.2) on which the interior point with the
+    # band LU fails; with the backup OSQP answers it, at clarabel's optimum.
+    ctrl = MpcQpController(_cfg(5, ipm_backup=backup, ipm_riccati=False))
     plan = ctrl.plan(Observation(0.0, 2.0, -4.0, 10.0, 0.0, 0.0), t_rem=49.9)
     path = ctrl.paths["ipm"]
     assert path.hits == 0
@@ -268,6 +268,28 @@ def test_a_solve_the_method_fails_is_handed_to_osqp(backup):
     # OSQP's ADMM tolerance (its polish may not apply): 1.5e-6 relative measured.
     assert abs(cost(mine) - cost(x)) <= 1e-5 * max(1.0, abs(cost(x)))
     assert float(np.max(A @ mine - ub)) <= 1e-5 and float(np.max(lb - A @ mine)) <= 1e-5
+
+
+def test_riccati_solves_the_badly_scaled_qp_the_band_lu_fails():
+    # The QP above: the Riccati recursion (stage by stage, 3 x 3 blocks) keeps the accuracy the
+    # band LU of the whole KKT system loses; the interior point answers it itself, at clarabel's
+    # optimum (cost and rows), without OSQP.
+    pytest.importorskip("numba")
+    ctrl = MpcQpController(_cfg(5, ipm_backup=True))
+    plan = ctrl.plan(Observation(0.0, 2.0, -4.0, 10.0, 0.0, 0.0), t_rem=49.9)
+    path = ctrl.paths["ipm"]
+    assert path.ipm.riccati
+    assert plan.ok and path.hits == 1 and path.handed_over == 0
+    P, A, q, lb, ub = _dense(ctrl.data)
+    x = _clarabel(P, A, q, lb, ub)
+    assert x is not None
+    z = np.concatenate([np.column_stack([plan.gap, plan.v, plan.a]).ravel(), plan.jerk])
+    mine = np.zeros_like(x)
+    mine[:z.size] = z - ctrl.data.z_ref[:z.size]
+    mine[z.size:] = x[z.size:]  # the slacks are not in the plan
+    cost = lambda v: 0.5 * v @ P @ v + q @ v  # noqa: E731
+    assert abs(cost(mine) - cost(x)) <= 1e-7 * max(1.0, abs(cost(x)))
+    assert float(np.max(A @ mine - ub)) <= 1e-6 and float(np.max(lb - A @ mine)) <= 1e-6
 
 
 @pytest.mark.parametrize(("scenario", "dt"),

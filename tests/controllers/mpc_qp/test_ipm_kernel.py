@@ -117,3 +117,89 @@ def test_compiled_cap_stall_and_deadline():
     assert r.reason == "deadline" and r.iterations == 0
     r = fast.solve(*args, deadline=math.inf)
     assert r.converged
+
+
+def _lq_system(N, rng):
+    # A random Newton system of the stage form: per stage a PSD 5 x 5 block over
+    # (gap, v, a, s, sigma) without a slack-slack entry (stage 0: no slacks), a positive jerk
+    # weight, and the dynamics x_{k+1} + F_k x_k + G_k u_k = b_k below x_0 = b_0.
+    nx = 3 * (N + 1)
+    iu, isg, isv = nx, nx + N, nx + 2 * N
+    n, meq = nx + 3 * N, 3 * (N + 1)
+    H = np.zeros((n, n))
+    Hx = np.zeros((N + 1, 5, 5))
+    vx = np.full((N + 1, 5), -1, dtype=np.intp)
+    for k in range(N + 1):
+        vx[k, :3] = 3 * k + np.arange(3)
+        if k > 0:
+            vx[k, 3:] = (isg + k - 1, isv + k - 1)
+        B = rng.standard_normal((5, 5))
+        blk = B @ B.T * (0.0 if k == 0 else 1.0)
+        blk[3, 4] = blk[4, 3] = 0.0
+        blk[3, 3] += 1.0
+        blk[4, 4] += 1.0
+        blk[:3, :3] += np.diag(rng.uniform(0.0, 1e6, 3)) * (k > 0)  # barrier-like weights
+        Hx[k] = blk
+        cols = vx[k][vx[k] >= 0]
+        H[np.ix_(cols, cols)] = blk[:cols.size, :cols.size]
+    Hx[0, 3, 3] = Hx[0, 4, 4] = 1.0
+    Hu = rng.uniform(0.1, 2.0, N)
+    vu = iu + np.arange(N, dtype=np.intp)
+    H[vu, vu] = Hu
+    F = rng.standard_normal((N, 3, 3))
+    G = rng.standard_normal((N, 3))
+    E = np.zeros((meq, n))
+    E[:3, :3] = np.eye(3)
+    for k in range(N):
+        r = 3 + 3 * k
+        E[r:r + 3, vx[k + 1, :3]] = np.eye(3)
+        E[r:r + 3, vx[k, :3]] = F[k]
+        E[r:r + 3, vu[k]] = G[k]
+    return H, E, Hx, Hu, F, G, vx, vu
+
+
+@pytest.mark.parametrize("N", [1, 2, 5, 50])
+def test_riccati_solves_the_stage_system_as_a_dense_solve(N):
+    rng = np.random.default_rng(N)
+    H, E, Hx, Hu, F, G, vx, vu = _lq_system(N, rng)
+    n, meq = H.shape[0], E.shape[0]
+    K = np.block([[H, E.T], [E, np.zeros((meq, meq))]])
+    rhs = rng.standard_normal(n + meq)
+    ref = np.linalg.solve(K, rhs)
+    k = ipm_kernel.kernels()
+    P, Kv, FtPG, rt = np.empty((N + 1, 3, 3)), np.empty((N, 3)), np.empty((N, 3)), np.empty(N)
+    assert k.ric_factor(N, Hx, Hu, F, G, P, Kv, FtPG, rt)
+    sol = rhs.copy()
+    var_pos, eq_pos = np.arange(n, dtype=np.intp), n + np.arange(meq, dtype=np.intp)
+    k.ric_solve(N, Hx, F, G, P, Kv, FtPG, rt, vx, vu, var_pos, eq_pos, sol, np.empty((N + 1, 3)), np.empty(N))
+    assert np.allclose(sol, ref, rtol=1e-8, atol=1e-8 * np.abs(ref).max())
+    assert np.abs(K @ sol - rhs).max() <= 1e-8 * (1.0 + np.abs(K).max() * np.abs(sol).max())
+
+
+def test_riccati_reports_a_non_positive_pivot():
+    N = 3
+    _, _, Hx, Hu, F, G, _, _ = _lq_system(N, np.random.default_rng(0))
+    Hu[1] = -1e9  # r_1 = R_1 + G'P G < 0: the system is not that of a convex QP
+    P, Kv, FtPG, rt = np.empty((N + 1, 3, 3)), np.empty((N, 3)), np.empty((N, 3)), np.empty(N)
+    assert not ipm_kernel.kernels().ric_factor(N, Hx, Hu, F, G, P, Kv, FtPG, rt)
+
+
+@pytest.mark.parametrize("name", sorted(OBSERVATIONS))
+@pytest.mark.parametrize("N", [5, 50, 100])
+def test_riccati_iterations_are_the_band_lu_ones(name, N):
+    # The two factorisations of the same Newton system: the same iterations, the same primal to
+    # rounding (measured: at most 2e-9 relative, N = 100 near a stop; 1e-12 elsewhere), each
+    # converged to the method's own tolerance (the stationarity residual covers the dual; the
+    # multipliers themselves are not unique where a bound, the jerk limit and the dynamics bind
+    # together, and the two differ there by up to 3e-3 relative).
+    ctrl, step, _ = _qp(name, N)
+    args = (step.Px, step.Ax, step.q, step.lbd, step.ubd)
+    band, ric = BandedIpm(ctrl.layout, riccati=False), BandedIpm(ctrl.layout)
+    assert ric.riccati and not band.riccati
+    a, b = band.solve(*args, max_iter=200), ric.solve(*args, max_iter=200)
+    if not a.converged:  # N = 5 below the acceleration limit: the band LU's iterates are lost
+        assert N == 5 and name == "accel_below_limit"
+        return
+    assert b.converged and a.iterations == b.iterations
+    assert np.abs(a.x - b.x).max() <= 1e-8 * (1.0 + np.abs(a.x).max())
+    assert b.residual <= 1e-9 and np.isfinite(b.y).all()

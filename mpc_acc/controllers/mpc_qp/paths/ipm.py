@@ -64,6 +64,9 @@ class IpmPath:
         failure) is the step's.
     compiled : bool
         Run the method's iterations compiled (:class:`BandedIpm`'s ``compiled``).
+    riccati : bool
+        In the compiled kernel, factorise by the stage-wise Riccati recursion
+        (:class:`BandedIpm`'s ``riccati``).
 
     Attributes
     ----------
@@ -84,14 +87,14 @@ class IpmPath:
 
     def __init__(self, step: StepData, memory: SolutionMemory, max_iter: int,
                  calibration: StepData | None = None, polish: BandedSoftPath | None = None,
-                 backup: OsqpPath | None = None, compiled: bool = True) -> None:
+                 backup: OsqpPath | None = None, compiled: bool = True, riccati: bool = True) -> None:
         self._memory = memory
         self._max_iter = max_iter
         self._soft = polish
         self._backup = backup
         self.polished = 0
         self.handed_over = 0
-        self.ipm = BandedIpm(step.layout, compiled=compiled)
+        self.ipm = BandedIpm(step.layout, compiled=compiled, riccati=riccati)
         if calibration is not None:
             c = calibration
             self.ipm.calibrate(c.Px, c.Ax, c.q, c.lbd, c.ubd)
