@@ -11,7 +11,8 @@ order), with every solve-path count equal; mpc-nlp's ``max_iter`` 100 -> 300 (is
 13) moved leader_brake/mpc-nlp and us06/mpc-nlp by at most 8e-13 (one step each
 converges warm instead of after a cold retry); issue 12's Riccati factorisation of
 the interior point's Newton system moved the 7 runs with interior-point steps by at
-most 1.5e-13, every solve-path count equal. Regenerate it only for
+most 1.5e-13, every solve-path count equal; the banded path's fixing form moved 7 runs
+by at most 1.6e-13, every count equal. Regenerate it only for
 an intended change of behaviour, and say why in the commit::
 
     python scripts/regression.py --duration 10 --out tests/data/regression_10s.npz

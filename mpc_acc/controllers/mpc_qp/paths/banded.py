@@ -12,6 +12,18 @@ multipliers ``-slack_lin <= 0`` and zero ones elsewhere it then satisfies the KK
 conditions of the convex QP, i.e. it is its solution. Otherwise up to
 ``banded_iter`` primal-dual active-set updates follow (violated bounds enter,
 wrong-signed ones leave); a violated soft row leaves the step to the other paths.
+
+An active bound fixes its variable (every bound row acts on one variable with
+coefficient 1): the variable's stationarity row of the system without bound rows
+(kl = ku = 4, 7 N + 6 unknowns) is replaced by the bound itself, ``x_i = bound``,
+and the bound's multiplier is recovered afterwards from that stationarity row,
+``lambda_i = -(P x + E'y)_i``. It is the same linear system as the one with a
+multiplier unknown per bound row (kl = ku = 7, 10 N + 6 unknowns, an inactive
+bound's row reading "its multiplier is zero") after eliminating those rows, so
+the candidate is the same up to rounding, at a fifth of the factorisation's cost
+(gbtrf: ~17 against ~85 us at N = 50). The parametric maps are still built on
+the system with the bound rows (:func:`~mpc_acc.controllers.mpc_qp.parametric.build`
+reads the multipliers from its solution).
 """
 
 from __future__ import annotations
@@ -34,7 +46,7 @@ from mpc_acc.controllers.mpc_qp.certificate import (
     wrong_signs,
 )
 from mpc_acc.controllers.mpc_qp.data import StepData
-from mpc_acc.controllers.mpc_qp.layout import RowKind
+from mpc_acc.controllers.mpc_qp.layout import QpLayout, RowKind
 from mpc_acc.controllers.mpc_qp.solution import Solution, SolveStatus, Stage
 from mpc_acc.controllers.mpc_qp.warm import SolutionMemory
 
@@ -45,6 +57,18 @@ IntArray = npt.NDArray[np.intp]
 BoolArray = npt.NDArray[np.bool_]
 
 _FACTORS_KEPT = 4  # gbtrf factorisations kept (the most recent systems)
+
+
+def _assemble(lay: BandedLayout, Px: FloatArray, a_vals: FloatArray) -> FloatArray:
+    """The band storage of a layout's system with P's and A's values (both sides), bound rows left zero."""
+    ab = np.zeros(lay.shape)
+    abf = ab.ravel()  # a view: ab is contiguous
+    fl = lay.flat
+    n_p = lay.p_src.size
+    abf[fl[:n_p]] = Px[lay.p_src]
+    abf[fl[n_p:n_p + lay.n_a]] = a_vals
+    abf[fl[n_p + lay.n_a:n_p + 2 * lay.n_a]] = a_vals
+    return ab
 
 
 class BandedPath:
@@ -58,6 +82,9 @@ class BandedPath:
         The last solution (the active-set guess; this path records its answers there).
     max_updates : int
         Primal-dual active-set updates after a rejected candidate (``banded_iter``).
+    fixing : bool
+        Solve a candidate in the fixing form (an active bound replaces its variable's
+        stationarity row); False: the system with a multiplier per bound row.
 
     Attributes
     ----------
@@ -67,6 +94,8 @@ class BandedPath:
         The systems without and with the bound rows.
     tried : int
         Candidates solved on the last step.
+    fixing : bool
+        Whether candidates are solved in the fixing form.
     left : tuple or None
         When the last step was left because a candidate violated a soft or slack row:
         that candidate's active bounds less the wrong-signed ones and its row
@@ -78,7 +107,7 @@ class BandedPath:
     stage: ClassVar[Stage] = Stage.MATRICES
     status: ClassVar[SolveStatus] = SolveStatus.BANDED
 
-    def __init__(self, step: StepData, memory: SolutionMemory, max_updates: int) -> None:
+    def __init__(self, step: StepData, memory: SolutionMemory, max_updates: int, fixing: bool = True) -> None:
         L = step.layout
         self._memory = memory
         self._max_updates = max_updates
@@ -92,6 +121,43 @@ class BandedPath:
         self.left: tuple[BoolArray, BoolArray, FloatArray, FloatArray] | None = None
         self.tried = 0
         self.hits = 0
+        self.fixing = fixing and self._fixing_maps(L)
+        self._base_key: tuple[float, FloatArray] | None = None
+        self._base_ab: FloatArray = np.zeros(0)
+        self._base_vals: FloatArray = np.zeros(0)
+
+    def _fixing_maps(self, L: QpLayout) -> bool:
+        """Index maps of the fixing form on the system without bound rows; False if a bound row does not fit it."""
+        lay = self.layouts[0]
+        M, fl = lay.M, lay.flat
+        c_all = fl % M
+        r_all = fl // M - (lay.kl + lay.ku) + c_all
+        n_stat = lay.p_src.size + lay.n_a  # the stationarity rows' entries come first
+        pos_of_var = np.full(self._n, -1, dtype=np.intp)
+        pos_of_var[lay.variables] = lay.var_pos
+        A = L.A
+        a_col = np.repeat(np.arange(self._n), np.diff(A.indptr))
+        values = L.A_vals[L.A_order]
+        br = L.bound_rows
+        var = np.full(br.size, -1, dtype=np.intp)
+        for j, r in enumerate(br.tolist()):
+            ent = np.flatnonzero(A.indices == r)
+            if ent.size != 1 or values[ent[0]] != 1.0:
+                return False
+            var[j] = a_col[ent[0]]
+        pos = pos_of_var[var]
+        if np.any(pos < 0) or np.unique(pos).size != pos.size:
+            return False
+        owner_of_pos = np.full(M, -1, dtype=np.intp)
+        owner_of_pos[pos] = np.arange(br.size)
+        ent = np.flatnonzero(owner_of_pos[r_all[:n_stat]] >= 0)
+        self._fx_pos = pos  # each bound's variable's KKT position (its stationarity row)
+        # The entries of those rows (stationarity side): their bound, flat position and column.
+        self._fx_owner = owner_of_pos[r_all[ent]]
+        self._fx_flat = fl[ent]
+        self._fx_col = c_all[ent]
+        self._fx_diag = (lay.kl + lay.ku) * M + pos
+        return True
 
     def representable(self, y: FloatArray) -> bool:
         """Whether the active set of dual ``y`` has no soft row (this path's systems can hold it)."""
@@ -105,28 +171,55 @@ class BandedPath:
         for entry in reversed(cache):  # the most recent first
             if entry[0] == key and entry[1] is Px and entry[2] == tag:
                 return entry[3], entry[4]
-        ab = np.zeros(lay.shape)
-        abf = ab.ravel()  # a view: ab is contiguous
-        fl = lay.flat
-        n_p = lay.p_src.size
-        abf[fl[:n_p]] = Px[lay.p_src]
         a_vals = Ax[lay.a_src]
-        abf[fl[n_p:n_p + lay.n_a]] = a_vals
+        ab = _assemble(lay, Px, a_vals)
         if act is not None:
             on = np.zeros(self._m, dtype=bool)
             on[lay.bound_rows] = act
             a_vals = a_vals.copy()
             a_vals[lay.a_bound] *= on[lay.a_bound_row]
+            abf = ab.ravel()  # a view: ab is contiguous
+            n_p = lay.p_src.size
+            abf[lay.flat[n_p + lay.n_a:n_p + 2 * lay.n_a]] = a_vals
             # An inactive bound's row reads "its multiplier = 0" (unit diagonal, zero rhs).
-            abf[fl[n_p + 2 * lay.n_a:]] = ~act
-        abf[fl[n_p + lay.n_a:n_p + 2 * lay.n_a]] = a_vals
+            abf[lay.flat[n_p + 2 * lay.n_a:]] = ~act
+        return self._factorise(lay, key, Px, tag, ab)
+
+    def _factorise(self, lay: BandedLayout, key: float, Px: FloatArray, tag: bytes,
+                   ab: FloatArray) -> tuple[FloatArray, npt.NDArray[np.int32]] | None:
+        """The LU factors (gbtrf) of ``ab`` (overwritten), cached under (grid, P, tag); None if singular."""
         lu, piv, info = dgbtrf(ab, lay.kl, lay.ku, overwrite_ab=1)
         if info != 0:
             return None
+        cache = self._factors
         if len(cache) >= _FACTORS_KEPT:
             cache.pop(0)
         cache.append((key, Px, tag, lu, piv))
         return lu, piv
+
+    def fixing_base(self, key: float, Ax: FloatArray, Px: FloatArray) -> tuple[FloatArray, FloatArray]:
+        """The system without bound rows of a grid and P, unfactorised, and the bounds' stationarity entries."""
+        bk = self._base_key
+        if bk is None or bk[0] != key or bk[1] is not Px:
+            lay = self.layouts[0]
+            ab = _assemble(lay, Px, Ax[lay.a_src])
+            self._base_ab = ab
+            self._base_vals = ab.ravel()[self._fx_flat].copy()
+            self._base_key = (key, Px)
+        return self._base_ab, self._base_vals
+
+    def factor_fixing(self, key: float, Ax: FloatArray, Px: FloatArray,
+                      act: BoolArray) -> tuple[FloatArray, npt.NDArray[np.int32]] | None:
+        """LU factors (gbtrf) of the fixing form of an active set, cached by (grid, P, set)."""
+        tag = b"F" + act.tobytes()
+        for entry in reversed(self._factors):
+            if entry[0] == key and entry[1] is Px and entry[2] == tag:
+                return entry[3], entry[4]
+        ab = self.fixing_base(key, Ax, Px)[0].copy()
+        abf = ab.ravel()
+        abf[self._fx_flat[act[self._fx_owner]]] = 0.0  # the fixed variables' stationarity rows ...
+        abf[self._fx_diag[act]] = 1.0  # ... read x_i = bound
+        return self._factorise(self.layouts[0], key, Px, tag, ab)
 
     def try_solve(self, step: StepData) -> Solution | None:
         """The step's optimum from the banded system of its active set, or None.
@@ -160,14 +253,20 @@ class BandedPath:
             self.tried = tried
             act = lower | upper
             bounds = bool(act.any())
-            lay = self.layouts[1] if bounds else self.layouts[0]
-            fac = self.factor(lay, key, Ax, Px, act if bounds else None)
+            fixing = bounds and self.fixing
+            lay = self.layouts[1] if bounds and not fixing else self.layouts[0]
+            if fixing:
+                fac = self.factor_fixing(key, Ax, Px, act)
+            else:
+                fac = self.factor(lay, key, Ax, Px, act if bounds else None)
             if fac is None:
                 break
             rhs = np.zeros(lay.M)
             rhs[lay.eq_pos] = lb[lay.eq_rows]  # the variables' rhs -q is zero: q lives on the slacks
-            if bounds:
-                br = lay.bound_rows
+            br = self.layouts[1].bound_rows
+            if fixing:
+                rhs[self._fx_pos[act]] = np.where(upper, ub[br], lb[br])[act]
+            elif bounds:
                 rhs[lay.bound_pos] = np.where(upper, ub[br], np.where(lower, lb[br], 0.0))
             sol, info = dgbtrs(fac[0], lay.kl, lay.ku, rhs[:, None], fac[1], overwrite_b=1)
             sol = sol[:, 0]
@@ -177,10 +276,20 @@ class BandedPath:
             x[lay.variables] = sol[lay.var_pos]
             below, above = row_violations(matvec(x), lb, ub)
             ok = feasible(below, above, tol)
-            wrong = wrong_signs(sol[lay.bound_pos], lower, upper) if bounds else np.zeros(nb, dtype=bool)
+            if fixing:
+                # An active bound's multiplier from its variable's stationarity row: P x + E'y + lambda = 0.
+                stat = self.fixing_base(key, Ax, Px)[1]
+                lam = np.asarray(-np.bincount(self._fx_owner, weights=stat * sol[self._fx_col], minlength=nb),
+                                 dtype=np.float64)
+                lam[~act] = 0.0
+            else:
+                lam = np.asarray(sol[lay.bound_pos], dtype=np.float64) if bounds else np.zeros(nb)
+            wrong = wrong_signs(lam, lower, upper) if bounds else np.zeros(nb, dtype=bool)
             if ok and not wrong.any():
                 y = np.zeros(self._m)
                 y[lay.rows] = sol[lay.row_pos]
+                if fixing:
+                    y[br] = lam
                 # Slack bounds: active at zero with multiplier -slack_lin (stationarity in
                 # the slacks with zero multipliers on the time-gap and set-speed rows).
                 y[self._slack_rows] = -step.q[self._slack_vars]
@@ -194,7 +303,6 @@ class BandedPath:
             if max(float(below[soft].max()), float(above[soft].max())) > tol:
                 self.left = (lower & ~wrong, upper & ~wrong, below, above)
                 break
-            br = self.layouts[1].bound_rows
             new_lower = (lower & ~wrong) | (below[br] > tol)
             new_upper = (upper & ~wrong) | (above[br] > tol)
             if np.array_equal(new_lower, lower) and np.array_equal(new_upper, upper):
