@@ -12,7 +12,9 @@ order), with every solve-path count equal; mpc-nlp's ``max_iter`` 100 -> 300 (is
 converges warm instead of after a cold retry); issue 12's Riccati factorisation of
 the interior point's Newton system moved the 7 runs with interior-point steps by at
 most 1.5e-13, every solve-path count equal; the banded path's fixing form moved 7 runs
-by at most 1.6e-13, every count equal. Regenerate it only for
+by at most 1.6e-13, every count equal; its candidates compiled (numba's band LU and
+solve instead of LAPACK's) moved 16 runs by at most 2.3e-14, every count equal.
+Regenerate it only for
 an intended change of behaviour, and say why in the commit::
 
     python scripts/regression.py --duration 10 --out tests/data/regression_10s.npz

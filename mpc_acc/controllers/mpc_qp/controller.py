@@ -234,7 +234,7 @@ class MpcQpController(Controller):
         self.paths: dict[str, SolvePath] = {}
         parametric: ParametricPath | None = None
         if direct:
-            banded = BandedPath(self._data, self._memory, o.banded_iter)
+            banded = BandedPath(self._data, self._memory, o.banded_iter, compiled=o.ipm_compiled)
             # A speed-dependent jerk limit moves the jerk bounds every step: no map then.
             if o.banded and o.parametric and self._jl_const:
                 parametric = self.paths["parametric"] = ParametricPath(self._data, self._memory, banded,
@@ -243,6 +243,8 @@ class MpcQpController(Controller):
                 self.paths["closed_form"] = ClosedFormPath(self._data, self._memory)
             if o.banded:
                 self.paths["banded"] = banded
+                if banded.compiled:  # compile or load the kernel now, not in the loop's first step
+                    banded.warm_up(self._typical_step(config, o, tg_plan))
                 if o.banded_soft:
                     self.paths["banded_soft"] = BandedSoftPath(self._data, self._memory, o.banded_iter, banded)
             kkt = CachedKktPath(self._data, self._memory) if o.kkt_cache else None
@@ -272,10 +274,15 @@ class MpcQpController(Controller):
     def _calibration_step(self, config: ControllerConfig, o: MpcQpOptions, tg_plan: float) -> StepData | None:
         """A typical QP of this controller (steady following at 20 m/s), to time the interior point on.
 
-        A StepData of its own, so that the controller's caches are untouched.
+        A StepData of its own, so that the controller's caches are untouched. None without a
+        time budget (nothing to calibrate).
         """
         if o.step_budget <= 0.0:
             return None
+        return self._typical_step(config, o, tg_plan)
+
+    def _typical_step(self, config: ControllerConfig, o: MpcQpOptions, tg_plan: float) -> StepData:
+        """The QP of :data:`CALIBRATION_OBSERVATION`, built to its matrices in a StepData of its own."""
         cal = StepData(self._layout, config, o, tg_plan, fast_path=False)
         t, v, a, gap, v_l, a_l = CALIBRATION_OBSERVATION
         cal.begin(t, v, a, gap, v_l, a_l, True, 0.0, config.v_set, None)

@@ -29,7 +29,7 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["AVAILABLE", "REASONS", "kernels", "solve_kernel"]
+__all__ = ["AVAILABLE", "REASONS", "candidates", "kernels", "solve_kernel"]
 
 REASONS = ("converged", "iteration cap", "stalled", "numerical")
 """The kernel's reason codes 0-3, in :class:`~mpc_acc.controllers.mpc_qp.ipm.IpmResult`'s words."""
@@ -425,6 +425,95 @@ def _solve(M: int, kl: int, ku: int, ld: int, ab0: Any, flat_h: Any, Hp: Any,
     return it, reason, res, z.copy()
 
 
+def _candidates(M: int, kl: int, ku: int, ld: int, base: Any, fx_flat: Any, fx_owner: Any, fx_col: Any,
+                stat: Any, fx_diag: Any, fx_pos: Any, eq_pos: Any, eq_rows: Any, var_pos: Any, variables: Any,
+                A_ptr: Any, A_idx: Any, A_val: Any, br: Any, soft_start: int, lb: Any, ub: Any,
+                lower: Any, upper: Any, tries: int, row_tol: float, dual_tol: float,
+                x: Any, lam: Any, sol: Any, below: Any, above: Any, wrong: Any) -> Any:
+    # The banded path's candidate loop in the fixing form (BandedPath.try_solve): factorise the
+    # system of the active set (lower | upper), solve it, check every row and the multipliers'
+    # signs, update the set. Returns (code, tried): 0 accepted (x, lam, sol hold it), 1 a soft
+    # or slack row violated (below, above, wrong hold that candidate), 2 given up.
+    n = x.size
+    m = lb.size
+    nb = br.size
+    ab = np.empty(base.size)
+    piv = np.empty(M, dtype=np.int64)
+    ax = np.empty(m)
+    tried = 0
+    while tried < tries:
+        tried += 1
+        ab[:] = base
+        for e in range(fx_flat.size):
+            j = fx_owner[e]
+            if lower[j] or upper[j]:
+                ab[fx_flat[e]] = 0.0
+        for e in range(nb):
+            if lower[e] or upper[e]:
+                ab[fx_diag[e]] = 1.0
+        if not _band_lu(ab, M, kl, ku, ld, piv):
+            return 2, tried
+        sol[:] = 0.0
+        for i in range(eq_pos.size):
+            sol[eq_pos[i]] = lb[eq_rows[i]]
+        for e in range(nb):
+            if upper[e]:
+                sol[fx_pos[e]] = ub[br[e]]
+            elif lower[e]:
+                sol[fx_pos[e]] = lb[br[e]]
+        _band_solve(ab, M, kl, ku, ld, piv, sol)
+        for i in range(M):
+            if not np.isfinite(sol[i]):
+                return 2, tried
+        x[:] = 0.0
+        for i in range(variables.size):
+            x[variables[i]] = sol[var_pos[i]]
+        # Rows: A x (CSC, column by column) against the bounds.
+        ax[:] = 0.0
+        for c in range(n):
+            xc = x[c]
+            for e in range(A_ptr[c], A_ptr[c + 1]):
+                ax[A_idx[e]] += A_val[e] * xc
+        for r in range(m):
+            below[r] = lb[r] - ax[r]
+            above[r] = ax[r] - ub[r]
+        ok = True
+        soft_bad = False
+        for r in range(m):
+            if not (below[r] <= row_tol and above[r] <= row_tol):
+                ok = False
+                if r >= soft_start:
+                    soft_bad = True
+        for e in range(nb):
+            lam[e] = 0.0
+        for e in range(fx_flat.size):
+            j = fx_owner[e]
+            if lower[j] or upper[j]:
+                lam[j] -= stat[e] * sol[fx_col[e]]
+        any_wrong = False
+        for e in range(nb):
+            w = (lower[e] and lam[e] > dual_tol) or (upper[e] and lam[e] < -dual_tol)
+            wrong[e] = w
+            if w:
+                any_wrong = True
+        if ok and not any_wrong:
+            return 0, tried
+        if soft_bad:
+            return 1, tried
+        changed = False
+        for e in range(nb):
+            r = br[e]
+            nl = (lower[e] and not wrong[e]) or below[r] > row_tol
+            nu = (upper[e] and not wrong[e]) or above[r] > row_tol
+            if nl != lower[e] or nu != upper[e]:
+                changed = True
+            lower[e] = nl
+            upper[e] = nu
+        if not changed:
+            return 2, tried
+    return 2, tried
+
+
 _KERNELS: SimpleNamespace | None = None
 
 
@@ -438,10 +527,10 @@ def kernels() -> SimpleNamespace:
         # Each function calls the others through this module's globals: rebind them compiled.
         g = globals()
         for name in ("_csr_mul", "_band_lu", "_band_solve", "_ric_factor", "_ric_solve", "_ratio", "_max_abs",
-                     "_residuals", "_solve"):
+                     "_residuals", "_solve", "_candidates"):
             g[name] = jit(g[name])
         _KERNELS = SimpleNamespace(band_lu=g["_band_lu"], band_solve=g["_band_solve"], ric_factor=g["_ric_factor"],
-                                   ric_solve=g["_ric_solve"], solve=g["_solve"])
+                                   ric_solve=g["_ric_solve"], solve=g["_solve"], candidates=g["_candidates"])
     return _KERNELS
 
 
@@ -453,3 +542,14 @@ def solve_kernel(*args: Any) -> tuple[int, str, float, np.ndarray]:
     """
     it, code, res, z = kernels().solve(*args)
     return int(it), REASONS[int(code)], float(res), z
+
+
+def candidates(*args: Any) -> tuple[int, int]:
+    """Run the banded path's compiled candidate loop (its output arrays are filled in place).
+
+    Returns ``(code, tried)``: code 0 a candidate was accepted, 1 a soft or slack row
+    was violated, 2 given up; the arguments are those of the private ``_candidates``,
+    assembled by :class:`~mpc_acc.controllers.mpc_qp.paths.banded.BandedPath`.
+    """
+    code, tried = kernels().candidates(*args)
+    return int(code), int(tried)

@@ -114,8 +114,9 @@ class RealTime(Options):
         "numerical trouble: the badly scaled QPs of horizons under ~1.5 s) to OSQP with what is left of the "
         "budget; off: such a step commands the certified fallback [-]")
     ipm_compiled: bool = option(
-        True, doc="run the interior point's iterations in its compiled kernel (numba; about 3x faster than "
-        "numpy at N = 50, the same iterates to rounding); off, or without numba: in numpy [-]")
+        True, doc="run the interior point's iterations and the banded path's candidates in their compiled "
+        "kernels (numba; the interior point about 3x faster than numpy at N = 50, a banded candidate about "
+        "3x, the same iterates to rounding); off, or without numba: in numpy [-]")
     ipm_riccati: bool = option(
         True, doc="in the compiled kernel, factorise the Newton system by a Riccati recursion over the stages "
         "(the slacks eliminated per stage: 3 states, 1 input) instead of the band LU: the same iterates to "

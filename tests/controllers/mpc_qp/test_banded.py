@@ -23,7 +23,7 @@ RUNS = {
 }
 
 
-def _run(case: str, fixing: bool, check=None):
+def _run(case: str, fixing: bool, check=None, compiled: bool = False):
     scenario, overrides = RUNS[case]
     # No time budget: which path answers must not depend on the machine's load.
     sc = load_scenario(shipped_path(scenario), [*overrides, "controller.options.step_budget=0"])
@@ -31,6 +31,7 @@ def _run(case: str, fixing: bool, check=None):
     banded = ctrl.paths["banded"]
     assert banded.fixing  # the default
     banded.fixing = fixing
+    banded.compiled = compiled and banded.compiled
     if check is not None:
         solve = banded.try_solve
 
@@ -52,7 +53,11 @@ def test_fixing_form_is_the_multiplier_form(case):
     # sets (v_1 >= 0 or v_2 >= 0 binding, the other row within ROW_TOL of zero); both are KKT
     # points to 1e-12 within the certificate's tolerances, the costs differ by 2.4e-7 (the
     # fixing form's is the lower), the commanded jerk by 1.7e-3 m/s^3 for two steps.
-    (a, ca), (b, cb) = _run(case, True), _run(case, False)
+    _same_loop(case, _run(case, True, compiled=True), _run(case, False))
+
+
+def _same_loop(case, run_a, run_b):
+    (a, ca), (b, cb) = run_a, run_b
     assert ca.banded_hits == cb.banded_hits > 50
     assert ca.banded_soft_hits == cb.banded_soft_hits
     jerk_tol = 2e-3 if case == "us06" else 1e-9
@@ -75,7 +80,18 @@ def test_fixing_answers_satisfy_the_kkt_conditions(case):
         primal, stat, sign = kkt_violation(step, z, y)
         seen.append((primal, stat, sign))
 
-    _run(case, True, check)
+    _run(case, True, check, compiled=True)
     assert len(seen) >= 20
     worst = np.max(np.array(seen), axis=0)
     assert worst[0] <= 1e-7 and worst[1] <= 1e-8 and worst[2] <= 1e-9, worst
+
+
+@pytest.mark.parametrize("case", sorted(RUNS))
+def test_compiled_candidates_are_the_numpy_ones(case):
+    # The candidate loop compiled (numba) against the same loop in numpy, both in the fixing
+    # form: the same steps answered by each path, the same closed loop to rounding.
+    pytest.importorskip("numba")
+    # (us06's degenerate standstill step, see above: the compiled loop accepts the other set.)
+    run_a, run_b = _run(case, True, compiled=True), _run(case, True, compiled=False)
+    assert run_a[1].paths["banded"].compiled and not run_b[1].paths["banded"].compiled
+    _same_loop(case, run_a, run_b)

@@ -36,8 +36,10 @@ import numpy as np
 import numpy.typing as npt
 from scipy.linalg.lapack import dgbtrf, dgbtrs
 
+from mpc_acc.controllers.mpc_qp import ipm_kernel
 from mpc_acc.controllers.mpc_qp.banded_layout import BandedLayout, banded_layout
 from mpc_acc.controllers.mpc_qp.certificate import (
+    DUAL_TOL,
     ROW_TOL,
     active_from_dual,
     feasible,
@@ -85,6 +87,9 @@ class BandedPath:
     fixing : bool
         Solve a candidate in the fixing form (an active bound replaces its variable's
         stationarity row); False: the system with a multiplier per bound row.
+    compiled : bool
+        Run the candidates of the fixing form in one compiled call
+        (:func:`~mpc_acc.controllers.mpc_qp.ipm_kernel.candidates`) when numba is installed.
 
     Attributes
     ----------
@@ -96,6 +101,8 @@ class BandedPath:
         Candidates solved on the last step.
     fixing : bool
         Whether candidates are solved in the fixing form.
+    compiled : bool
+        Whether they are solved in the compiled kernel (the same steps as in numpy).
     left : tuple or None
         When the last step was left because a candidate violated a soft or slack row:
         that candidate's active bounds less the wrong-signed ones and its row
@@ -107,7 +114,8 @@ class BandedPath:
     stage: ClassVar[Stage] = Stage.MATRICES
     status: ClassVar[SolveStatus] = SolveStatus.BANDED
 
-    def __init__(self, step: StepData, memory: SolutionMemory, max_updates: int, fixing: bool = True) -> None:
+    def __init__(self, step: StepData, memory: SolutionMemory, max_updates: int, fixing: bool = True,
+                 compiled: bool = True) -> None:
         L = step.layout
         self._memory = memory
         self._max_updates = max_updates
@@ -122,9 +130,12 @@ class BandedPath:
         self.tried = 0
         self.hits = 0
         self.fixing = fixing and self._fixing_maps(L)
+        self.compiled = bool(compiled and self.fixing and ipm_kernel.AVAILABLE)
         self._base_key: tuple[float, FloatArray] | None = None
         self._base_ab: FloatArray = np.zeros(0)
+        self._base_f: FloatArray = np.zeros(0)
         self._base_vals: FloatArray = np.zeros(0)
+        self._soft_start = self._soft.start
 
     def _fixing_maps(self, L: QpLayout) -> bool:
         """Index maps of the fixing form on the system without bound rows; False if a bound row does not fit it."""
@@ -157,6 +168,10 @@ class BandedPath:
         self._fx_flat = fl[ent]
         self._fx_col = c_all[ent]
         self._fx_diag = (lay.kl + lay.ku) * M + pos
+        # The same positions in the compiled kernel's column-major band storage.
+        ld = lay.shape[0]
+        self._fx_flat_f = self._fx_flat // M + (self._fx_flat % M) * ld
+        self._fx_diag_f = (lay.kl + lay.ku) + pos * ld
         return True
 
     def representable(self, y: FloatArray) -> bool:
@@ -204,6 +219,7 @@ class BandedPath:
             lay = self.layouts[0]
             ab = _assemble(lay, Px, Ax[lay.a_src])
             self._base_ab = ab
+            self._base_f = np.ascontiguousarray(ab.T).ravel()  # column-major, for the compiled kernel
             self._base_vals = ab.ravel()[self._fx_flat].copy()
             self._base_key = (key, Px)
         return self._base_ab, self._base_vals
@@ -220,6 +236,64 @@ class BandedPath:
         abf[self._fx_flat[act[self._fx_owner]]] = 0.0  # the fixed variables' stationarity rows ...
         abf[self._fx_diag[act]] = 1.0  # ... read x_i = bound
         return self._factorise(self.layouts[0], key, Px, tag, ab)
+
+    def _kernel(self, step: StepData, lower: BoolArray, upper: BoolArray) -> tuple[int, int, tuple[FloatArray, ...],
+                                                                                  BoolArray]:
+        """Run the compiled candidate loop from ``(lower, upper)`` (updated in place).
+
+        Returns ``(code, tried, (x, lam, sol, below, above), wrong)``; see
+        :func:`~mpc_acc.controllers.mpc_qp.ipm_kernel.candidates`.
+        """
+        lay = self.layouts[0]
+        self.fixing_base(step.T_h, step.Ax, step.Px)
+        A = step.A
+        nb = self._nb
+        x, lam, sol = np.empty(self._n), np.empty(nb), np.empty(lay.M)
+        below, above, wrong = np.empty(self._m), np.empty(self._m), np.empty(nb, dtype=bool)
+        code, tried = ipm_kernel.candidates(
+            lay.M, lay.kl, lay.ku, lay.shape[0], self._base_f, self._fx_flat_f, self._fx_owner, self._fx_col,
+            self._base_vals, self._fx_diag_f, self._fx_pos, lay.eq_pos, lay.eq_rows, lay.var_pos, lay.variables,
+            A.indptr, A.indices, A.data, self.layouts[1].bound_rows, self._soft_start, step.lbd, step.ubd,
+            lower, upper, 1 + self._max_updates, ROW_TOL, DUAL_TOL, x, lam, sol, below, above, wrong)
+        return code, tried, (x, lam, sol, below, above), wrong
+
+    def warm_up(self, step: StepData) -> None:
+        """Compile, or load from numba's cache, the candidate kernel on a step's QP (nothing is recorded).
+
+        The controller calls it when it is built, so that no step of the loop pays for it.
+        """
+        if self.compiled:
+            nb = self._nb
+            self._kernel(step, np.zeros(nb, dtype=bool), np.zeros(nb, dtype=bool))
+
+    def _compiled(self, step: StepData, lower: BoolArray, upper: BoolArray, t0: float) -> Solution | None:
+        """The candidate loop of :meth:`try_solve` in one compiled call (the fixing form)."""
+        code, tried, (x, lam, sol, below, above), wrong = self._kernel(step, lower, upper)
+        self.tried = tried
+        if code == 0:
+            lay = self.layouts[0]
+            y = np.zeros(self._m)
+            y[lay.rows] = sol[lay.row_pos]
+            y[self.layouts[1].bound_rows] = lam
+            return self._accept(step, x, y, lower, upper, t0)
+        if code == 1:
+            self.left = (lower & ~wrong, upper & ~wrong, below, above)
+        self._memory.active = None
+        return None
+
+    def _accept(self, step: StepData, x: FloatArray, y: FloatArray, lower: BoolArray, upper: BoolArray,
+                t0: float) -> Solution:
+        """Record an accepted candidate (deviation primal ``x``, dual ``y`` without the slack rows)."""
+        # Slack bounds: active at zero with multiplier -slack_lin (stationarity in
+        # the slacks with zero multipliers on the time-gap and set-speed rows).
+        y[self._slack_rows] = -step.q[self._slack_vars]
+        self.hits += 1
+        z = x + step.z_ref
+        mem = self._memory
+        mem.record(z, y, step.t0, step.uniform)
+        mem.active = (lower, upper)
+        mem.stable = (step.T_h, step.Px)
+        return Solution(SolveStatus.BANDED, True, z, None, None, 0, time.perf_counter() - t0)
 
     def try_solve(self, step: StepData) -> Solution | None:
         """The step's optimum from the banded system of its active set, or None.
@@ -247,6 +321,8 @@ class BandedPath:
                     mem.active = None
                     return None
                 lower, upper = active_from_dual(yp[self.layouts[1].bound_rows])
+        if self.compiled:
+            return self._compiled(step, lower.copy(), upper.copy(), t0)
         tol = ROW_TOL
         matvec = step.matvec_A
         for tried in range(1, 2 + self._max_updates):
@@ -290,15 +366,7 @@ class BandedPath:
                 y[lay.rows] = sol[lay.row_pos]
                 if fixing:
                     y[br] = lam
-                # Slack bounds: active at zero with multiplier -slack_lin (stationarity in
-                # the slacks with zero multipliers on the time-gap and set-speed rows).
-                y[self._slack_rows] = -step.q[self._slack_vars]
-                self.hits += 1
-                z = x + step.z_ref
-                mem.record(z, y, step.t0, step.uniform)
-                mem.active = (lower, upper)
-                mem.stable = (key, Px)
-                return Solution(SolveStatus.BANDED, True, z, None, None, 0, time.perf_counter() - t0)
+                return self._accept(step, x, y, lower, upper, t0)
             soft = self._soft_on
             if max(float(below[soft].max()), float(above[soft].max())) > tol:
                 self.left = (lower & ~wrong, upper & ~wrong, below, above)
