@@ -13,8 +13,9 @@ converges warm instead of after a cold retry); issue 12's Riccati factorisation 
 the interior point's Newton system moved the 7 runs with interior-point steps by at
 most 1.5e-13, every solve-path count equal; the banded path's fixing form moved 7 runs
 by at most 1.6e-13, every count equal; its candidates compiled (numba's band LU and
-solve instead of LAPACK's) moved 16 runs by at most 2.3e-14, every count equal.
-Regenerate it only for
+solve instead of LAPACK's) moved 16 runs by at most 2.3e-14, and the soft banded
+path's search compiled 6 runs by at most 5.8e-13, every count equal. Regenerate it
+only for
 an intended change of behaviour, and say why in the commit::
 
     python scripts/regression.py --duration 10 --out tests/data/regression_10s.npz

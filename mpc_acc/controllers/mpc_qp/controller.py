@@ -243,10 +243,13 @@ class MpcQpController(Controller):
                 self.paths["closed_form"] = ClosedFormPath(self._data, self._memory)
             if o.banded:
                 self.paths["banded"] = banded
-                if banded.compiled:  # compile or load the kernel now, not in the loop's first step
-                    banded.warm_up(self._typical_step(config, o, tg_plan))
+                typical = self._typical_step(config, o, tg_plan)
+                banded.warm_up(typical)  # compile or load the kernels now, not in the loop's first steps
                 if o.banded_soft:
-                    self.paths["banded_soft"] = BandedSoftPath(self._data, self._memory, o.banded_iter, banded)
+                    soft_path = BandedSoftPath(self._data, self._memory, o.banded_iter, banded,
+                                               compiled=o.ipm_compiled)
+                    soft_path.warm_up(typical)
+                    self.paths["banded_soft"] = soft_path
             kkt = CachedKktPath(self._data, self._memory) if o.kkt_cache else None
             if kkt is not None:
                 self.paths["cached_kkt"] = kkt

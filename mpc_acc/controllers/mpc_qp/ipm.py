@@ -41,7 +41,7 @@ import numpy.typing as npt
 import scipy.sparse as sp
 from scipy.linalg.lapack import dgbtrf, dgbtrs
 
-from mpc_acc.controllers.mpc_qp import ipm_kernel
+from mpc_acc.controllers.mpc_qp import kernels
 from mpc_acc.controllers.mpc_qp.banded_layout import kkt_positions
 from mpc_acc.controllers.mpc_qp.layout import QpLayout, RowKind
 
@@ -267,7 +267,7 @@ class BandedIpm:
     layout : QpLayout
         The QP's structure.
     compiled : bool
-        Run the iterations in the compiled kernel (:mod:`~mpc_acc.controllers.mpc_qp.ipm_kernel`)
+        Run the iterations in the compiled kernel (:mod:`~mpc_acc.controllers.mpc_qp.kernels`)
         when numba is installed and no polish is asked for; False: always in numpy.
     riccati : bool
         In the compiled kernel, factorise the Newton system by a Riccati recursion over
@@ -291,7 +291,7 @@ class BandedIpm:
 
     def __init__(self, layout: QpLayout, compiled: bool = True, riccati: bool = True) -> None:
         L = layout
-        self.compiled = compiled and ipm_kernel.AVAILABLE
+        self.compiled = compiled and kernels.AVAILABLE
         N, n, m = L.N, L.n, L.m
         self.n, self.m = n, m
         is_eq = np.zeros(m, dtype=bool)
@@ -507,7 +507,7 @@ class BandedIpm:
                 self._dyn = rm.dynamics(Ax)
                 self._dyn_key = Ax
             Fd, Gd, dyn_ok = self._dyn
-            it_k, reason_k, res_k, z_k = ipm_kernel.solve_kernel(
+            it_k, reason_k, res_k, z_k = kernels.solve_kernel(
                 self.M, kl, ku, self.shape[0], ab0.reshape(-1, order="F"), flat_h, Hp, G.indptr, G.indices,
                 G.data, S.indptr, S.indices, S.data, St.indptr, St.indices, St.data, Pf.indptr, Pf.indices, Pv,
                 E.indptr, E.indices, Ev, Et.indptr, Et.indices, Etv, q, b, h, var_pos, eq_pos, x, y, z0,

@@ -247,8 +247,8 @@ def test_refuses_when_the_guess_is_wrong_and_the_updates_run_out():
 def test_a_wrong_signed_multiplier_is_refused(monkeypatch):
     # The optimal active set plus one more row held at its bound, among those whose
     # candidate meets every row of the QP: only the multiplier signs tell it is not the
-    # optimum. The path must refuse it (no updates); with the sign check switched off it
-    # would answer a plan that violates the KKT sign conditions of the QP.
+    # optimum. The path must refuse it (no updates; compiled, the default, or in numpy); with
+    # the sign check switched off it would answer a plan that violates the KKT sign conditions.
     ctrl = _live_soft_step()
     step = ctrl.data
     lower, upper = _optimal_set(ctrl)
@@ -263,6 +263,7 @@ def test_a_wrong_signed_multiplier_is_refused(monkeypatch):
             (lo if side == "lower" else up)[i] = True
             monkeypatch.setattr(banded_soft, "wrong_signs", lambda lam, lo_, up_: np.zeros(lam.size, dtype=bool))
             unguarded, umem = _fresh_path(ctrl, 0, (lo, up))
+            unguarded.compiled = False  # the numpy search, whose sign check is switched off
             sol = unguarded.try_solve(step)
             monkeypatch.setattr(banded_soft, "wrong_signs", checked)
             if sol is None:
@@ -270,8 +271,10 @@ def test_a_wrong_signed_multiplier_is_refused(monkeypatch):
             _, _, sign = kkt_violation(step, sol.z, umem.dual)
             if sign <= 1e-9:
                 continue  # the extra row is optimal too (a zero multiplier)
-            guarded, gmem = _fresh_path(ctrl, 0, (lo, up))
-            assert guarded.try_solve(step) is None and gmem.soft_active is None
+            for compiled in (True, False):
+                guarded, gmem = _fresh_path(ctrl, 0, (lo, up))
+                guarded.compiled = compiled and guarded.compiled
+                assert guarded.try_solve(step) is None and gmem.soft_active is None
             return
     raise AssertionError("no candidate refused for its multiplier sign alone")  # pragma: no cover
 
@@ -327,3 +330,24 @@ def test_options_and_status():
     assert "banded_soft" not in MpcQpController(_cfg(options={"banded": 0})).paths  # needs the banded path
     assert list(MpcQpController(_cfg()).paths) == ["parametric", "closed_form", "banded", "banded_soft", "ipm"]
     assert list(MpcQpController(_cfg(solver="osqp")).paths)[-1] == "osqp"
+
+
+@pytest.mark.parametrize("overrides", [["leader.decel=5"], ["leader.decel=8"], []])
+def test_compiled_search_is_the_numpy_one(overrides):
+    # The search compiled (numba) against the same search in numpy, in closed loop behind a
+    # braking leader (the soft path answers 7-54 steps): the same steps answered by each
+    # path and the same closed loop to rounding.
+    pytest.importorskip("numba")
+    sc = load_scenario(shipped_path("leader_brake"), [*overrides, "controller.options.step_budget=0"])
+    runs = []
+    for compiled in (True, False):
+        ctrl = MpcQpController(sc.config)
+        soft = ctrl.paths["banded_soft"]
+        assert soft.compiled
+        soft.compiled = compiled
+        runs.append((simulate(sc, ctrl), ctrl))
+    (a, ca), (b, cb) = runs
+    assert ca.banded_soft_hits == cb.banded_soft_hits >= 7
+    assert ca.banded_hits == cb.banded_hits and ca.paths["ipm"].hits == cb.paths["ipm"].hits
+    np.testing.assert_allclose(a.jerk_cmd, b.jerk_cmd, rtol=0, atol=1e-9)
+    np.testing.assert_allclose(a.gap, b.gap, rtol=0, atol=1e-9)

@@ -23,7 +23,10 @@ bound's row reading "its multiplier is zero") after eliminating those rows, so
 the candidate is the same up to rounding, at a fifth of the factorisation's cost
 (gbtrf: ~17 against ~85 us at N = 50). The parametric maps are still built on
 the system with the bound rows (:func:`~mpc_acc.controllers.mpc_qp.parametric.build`
-reads the multipliers from its solution).
+reads the multipliers from its solution). With numba the candidate loop of the
+fixing form runs in one compiled call
+(:func:`~mpc_acc.controllers.mpc_qp.kernels.candidates`, the same steps with the
+interior point's band LU); ``ipm_compiled = false``: LAPACK and numpy.
 """
 
 from __future__ import annotations
@@ -36,7 +39,7 @@ import numpy as np
 import numpy.typing as npt
 from scipy.linalg.lapack import dgbtrf, dgbtrs
 
-from mpc_acc.controllers.mpc_qp import ipm_kernel
+from mpc_acc.controllers.mpc_qp import kernels
 from mpc_acc.controllers.mpc_qp.banded_layout import BandedLayout, banded_layout
 from mpc_acc.controllers.mpc_qp.certificate import (
     DUAL_TOL,
@@ -89,7 +92,7 @@ class BandedPath:
         stationarity row); False: the system with a multiplier per bound row.
     compiled : bool
         Run the candidates of the fixing form in one compiled call
-        (:func:`~mpc_acc.controllers.mpc_qp.ipm_kernel.candidates`) when numba is installed.
+        (:func:`~mpc_acc.controllers.mpc_qp.kernels.candidates`) when numba is installed.
 
     Attributes
     ----------
@@ -130,7 +133,7 @@ class BandedPath:
         self.tried = 0
         self.hits = 0
         self.fixing = fixing and self._fixing_maps(L)
-        self.compiled = bool(compiled and self.fixing and ipm_kernel.AVAILABLE)
+        self.compiled = bool(compiled and self.fixing and kernels.AVAILABLE)
         self._base_key: tuple[float, FloatArray] | None = None
         self._base_ab: FloatArray = np.zeros(0)
         self._base_f: FloatArray = np.zeros(0)
@@ -242,7 +245,7 @@ class BandedPath:
         """Run the compiled candidate loop from ``(lower, upper)`` (updated in place).
 
         Returns ``(code, tried, (x, lam, sol, below, above), wrong)``; see
-        :func:`~mpc_acc.controllers.mpc_qp.ipm_kernel.candidates`.
+        :func:`~mpc_acc.controllers.mpc_qp.kernels.candidates`.
         """
         lay = self.layouts[0]
         self.fixing_base(step.T_h, step.Ax, step.Px)
@@ -250,7 +253,7 @@ class BandedPath:
         nb = self._nb
         x, lam, sol = np.empty(self._n), np.empty(nb), np.empty(lay.M)
         below, above, wrong = np.empty(self._m), np.empty(self._m), np.empty(nb, dtype=bool)
-        code, tried = ipm_kernel.candidates(
+        code, tried = kernels.candidates(
             lay.M, lay.kl, lay.ku, lay.shape[0], self._base_f, self._fx_flat_f, self._fx_owner, self._fx_col,
             self._base_vals, self._fx_diag_f, self._fx_pos, lay.eq_pos, lay.eq_rows, lay.var_pos, lay.variables,
             A.indptr, A.indices, A.data, self.layouts[1].bound_rows, self._soft_start, step.lbd, step.ubd,

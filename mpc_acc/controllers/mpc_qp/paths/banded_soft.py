@@ -25,6 +25,11 @@ updates follow (violated rows enter, wrong-signed ones leave) within the budget
 the banded path left of ``1 + banded_iter`` candidates, one factorisation each
 at most (at least :data:`MIN_TRIES`); a conflicting set (:data:`CONFLICT`) ends
 the step at once.
+
+With numba the whole search runs in one compiled call
+(:func:`~mpc_acc.controllers.mpc_qp.kernels.soft_search`, the same steps with
+the interior point's band LU; ``ipm_compiled = false``: LAPACK and numpy, the
+factorisations then kept while the grid, P and the set stay the same).
 """
 
 from __future__ import annotations
@@ -37,8 +42,10 @@ import numpy as np
 import numpy.typing as npt
 from scipy.linalg.lapack import dgbtrf, dgbtrs
 
+from mpc_acc.controllers.mpc_qp import kernels
 from mpc_acc.controllers.mpc_qp.banded_layout import banded_layout
 from mpc_acc.controllers.mpc_qp.certificate import (
+    DUAL_TOL,
     ROW_TOL,
     active_from_dual,
     feasible,
@@ -56,6 +63,7 @@ __all__ = ["BandedSoftPath", "SoftFactors"]
 
 FloatArray = npt.NDArray[np.float64]
 BoolArray = npt.NDArray[np.bool_]
+IntArray = npt.NDArray[np.intp]
 Pivots = npt.NDArray[np.int32]
 
 _FACTORS_KEPT = 4  # gbtrf factorisations kept (the most recent systems)
@@ -151,7 +159,7 @@ class BandedSoftPath:
     status: ClassVar[SolveStatus] = SolveStatus.BANDED_SOFT
 
     def __init__(self, step: StepData, memory: SolutionMemory, max_updates: int,
-                 banded: BandedPath | None = None) -> None:
+                 banded: BandedPath | None = None, compiled: bool = True) -> None:
         L = step.layout
         self._memory = memory
         self._banded = banded
@@ -183,6 +191,18 @@ class BandedSoftPath:
         self._mdiag_flat = lay.flat[n_p + 2 * n_a:]
         self._stat_flat = lay.flat[lay.stat_ent]
         self._base_last: _Base | None = None
+        self._base_f: FloatArray = np.zeros(0)
+        # The flat positions in the compiled kernel's column-major band storage.
+        M, ld = lay.M, lay.shape[0]
+
+        def col_major(flat: IntArray) -> IntArray:
+            return np.asarray(flat // M + (flat % M) * ld, dtype=np.intp)
+
+        self._cons_flat_f = col_major(self._cons_flat)
+        self._mdiag_flat_f = col_major(self._mdiag_flat)
+        self._stat_flat_f = col_major(self._stat_flat)
+        self._fix_diag_f = col_major(lay.fix_diag)
+        self.compiled = bool(compiled and kernels.AVAILABLE)
         # (grid key, Px, active set, factors) of the systems last used.
         self._factors: list[tuple[float, FloatArray, bytes, SoftFactors]] = []
         self.hits = 0
@@ -207,6 +227,7 @@ class BandedSoftPath:
         base = _Base(key, Px, ab, vals[n_p + n_a:][lay.a_bound], vals[lay.stat_ent],
                      REGULARISATION / coef[lay.stat_fix], coef)
         self._base_last = base
+        self._base_f = np.ascontiguousarray(ab.T).ravel()  # column-major, for the compiled kernel
         return base
 
     def factor(self, key: float, Ax: FloatArray, Px: FloatArray, lower: BoolArray,
@@ -302,6 +323,28 @@ class BandedSoftPath:
         fin_l, fin_u = np.isfinite(lb_c), np.isfinite(ub_c)
         return [(lo & fin_l, up & fin_u) for lo, up in guesses], budget
 
+    def _accept(self, step: StepData, lower: BoolArray, upper: BoolArray, x: FloatArray, lam: FloatArray,
+                sol: FloatArray, t0: float, count: bool) -> Solution:
+        """Record an accepted candidate (deviation primal ``x``, multipliers ``lam`` of the candidate rows)."""
+        lay = self.layout
+        mem = self._memory
+        y = np.zeros(self._m)
+        y[lay.rows] = sol[lay.row_pos]
+        y[self._cand] = lam
+        self.hits += count
+        z = x + step.z_ref
+        mem.record(z, y, step.t0, step.uniform)
+        # This path continues from its set (advanced by a stage: the stage where a
+        # bound starts binding moves by one a step, which the banded path's unshifted
+        # guess misses). Without a binding soft row (none whose multiplier exceeds
+        # ACTIVE_TOL, so the slacks are at zero) the answer is the banded system's
+        # too: the parametric path may learn its map from it.
+        nb = self._nb
+        mem.active = (lower[:nb], upper[:nb]) if soft_inactive(y[self._soft_rows]) else None
+        mem.soft_active = (lower, upper)
+        mem.stable = (step.T_h, step.Px)
+        return Solution(SolveStatus.BANDED_SOFT, True, z, None, None, 0, time.perf_counter() - t0)
+
     def try_solve(self, step: StepData) -> Solution | None:
         """The step's optimum from the banded system of its active set, or None.
 
@@ -331,9 +374,47 @@ class BandedSoftPath:
         fin_l, fin_u = np.isfinite(step.lbd[cand]), np.isfinite(step.ubd[cand])
         return self._search(step, [(lower & fin_l, upper & fin_u)], budget, time.perf_counter(), count=False)
 
+    def _kernel(self, step: StepData, guesses: list[tuple[BoolArray, BoolArray]],
+                budget: int) -> tuple[int, BoolArray, BoolArray, FloatArray, FloatArray, FloatArray]:
+        """Run the compiled search; returns ``(code, lower, upper, x, lam, sol)`` (code 0: accepted)."""
+        key, Ax, Px, lb, ub, q = step.T_h, step.Ax, step.Px, step.lbd, step.ubd, step.q
+        lay = self.layout
+        base = self._base(key, Ax, Px)
+        cand = self._cand
+        nc = self._nc
+        gs = np.empty((len(guesses), 2, nc), dtype=bool)
+        for i, (lo, up) in enumerate(guesses):
+            gs[i, 0], gs[i, 1] = lo, up
+        lower, upper = np.empty(nc, dtype=bool), np.empty(nc, dtype=bool)
+        x, lam, sol = np.empty(self._n), np.empty(nc), np.empty(lay.M)
+        A = step.A
+        code, made = kernels.soft_search(
+            lay.M, lay.kl, lay.ku, lay.shape[0], self._base_f, self._cons_flat_f, self._cons_mult, base.cons_vals,
+            self._mdiag_flat_f, self._stat_flat_f, lay.stat_fix, base.stat_scale, base.stat_vals, lay.stat_col,
+            self._fix_diag_f, base.coef, lay.mult_idx, lay.fix_idx, lay.bound_pos, lay.fix_pos, lay.var_pos,
+            lay.eq_pos, lay.eq_rows, q, q[lay.fix_var], A.indptr, A.indices, A.data, cand, lb, ub, lb[cand],
+            ub[cand], self._soft_idx, self._slack_of_soft, gs, budget, REGULARISATION, CONFLICT, ROW_TOL,
+            DUAL_TOL, lower, upper, x, lam, sol)
+        self.factorisations += made
+        return code, lower, upper, x, lam, sol
+
+    def warm_up(self, step: StepData) -> None:
+        """Compile, or load from numba's cache, the search kernel on a step's QP (nothing is recorded)."""
+        if self.compiled:
+            nc = self._nc
+            lower = np.zeros(nc, dtype=bool)
+            lower[self._slack_idx] = True
+            self._kernel(step, [(lower, np.zeros(nc, dtype=bool))], 1)
+
     def _search(self, step: StepData, guesses: list[tuple[BoolArray, BoolArray]], budget: int, t0: float,
                 count: bool) -> Solution | None:
         """Try the guesses in order, then primal-dual updates, within ``budget`` candidates."""
+        if self.compiled:
+            code, lower, upper, x, lam, sol = self._kernel(step, guesses, budget)
+            if code == 0:
+                return self._accept(step, lower, upper, x, lam, sol, t0, count)
+            self._memory.soft_active = None
+            return None
         key, Ax, Px, lb, ub, q = step.T_h, step.Ax, step.Px, step.lbd, step.ubd, step.q
         lay = self.layout
         mem = self._memory
@@ -385,22 +466,7 @@ class BandedSoftPath:
             below, above = row_violations(step.matvec_A(x), lb, ub)
             wrong = wrong_signs(lam, lower, upper)
             if feasible(below, above, tol) and not wrong.any():
-                y = np.zeros(self._m)
-                y[lay.rows] = sol[lay.row_pos]
-                y[cand] = lam
-                self.hits += count
-                z = x + step.z_ref
-                mem.record(z, y, step.t0, step.uniform)
-                # This path continues from its set (advanced by a stage: the stage where a
-                # bound starts binding moves by one a step, which the banded path's unshifted
-                # guess misses). Without a binding soft row (none whose multiplier exceeds
-                # ACTIVE_TOL, so the slacks are at zero) the answer is the banded system's
-                # too: the parametric path may learn its map from it.
-                nb = self._nb
-                mem.active = (lower[:nb], upper[:nb]) if soft_inactive(y[self._soft_rows]) else None
-                mem.soft_active = (lower, upper)
-                mem.stable = (key, Px)
-                return Solution(SolveStatus.BANDED_SOFT, True, z, None, None, 0, time.perf_counter() - t0)
+                return self._accept(step, lower, upper, x, lam, sol, t0, count)
             if guesses:
                 lower, upper = guesses.pop(0)
                 continue

@@ -1,4 +1,4 @@
-"""The compiled interior point (controllers/mpc_qp/ipm_kernel.py) against LAPACK and the numpy method.
+"""The compiled interior point (controllers/mpc_qp/kernels.py) against LAPACK and the numpy method.
 
 Oracles: LAPACK's dgbtrf/dgbtrs and a dense solve for the band LU; the numpy
 iterations of BandedIpm (the same method, one array operation at a time) for the
@@ -15,10 +15,10 @@ import pytest
 from scipy.linalg.lapack import dgbtrf, dgbtrs
 from test_ipm import OBSERVATIONS, _qp
 
-from mpc_acc.controllers.mpc_qp import ipm_kernel
+from mpc_acc.controllers.mpc_qp import kernels
 from mpc_acc.controllers.mpc_qp.ipm import BandedIpm
 
-pytestmark = pytest.mark.skipif(not ipm_kernel.AVAILABLE, reason="numba is not installed")
+pytestmark = pytest.mark.skipif(not kernels.AVAILABLE, reason="numba is not installed")
 
 
 def _band(M, kl, ku, rng, diag):
@@ -52,13 +52,13 @@ def test_band_lu_solves_as_lapack_and_dense(M, kl, ku, diag):
     ld = ab.shape[0]
     flat = ab.reshape(-1, order="F").copy()
     piv = np.empty(M, dtype=np.int64)
-    ok = ipm_kernel.kernels().band_lu(flat, M, kl, ku, ld, piv)
+    ok = kernels.kernels().band_lu(flat, M, kl, ku, ld, piv)
     lu, lpiv, info = dgbtrf(ab.copy(order="F"), kl, ku)
     assert ok == (info == 0)
     if not ok:
         return
     x = b.copy()
-    ipm_kernel.kernels().band_solve(flat, M, kl, ku, ld, piv, x)
+    kernels.kernels().band_solve(flat, M, kl, ku, ld, piv, x)
     ref, _ = dgbtrs(lu, kl, ku, b, lpiv)
     assert np.array_equal(piv, lpiv)  # the same pivots: the same algorithm
     assert np.allclose(x, ref, rtol=1e-10, atol=1e-12)
@@ -69,7 +69,7 @@ def test_singular_band_is_reported():
     M, kl, ku = 10, 2, 2
     ab = np.zeros((2 * kl + ku + 1, M), order="F")
     flat = ab.reshape(-1, order="F").copy()
-    assert not ipm_kernel.kernels().band_lu(flat, M, kl, ku, ab.shape[0], np.empty(M, dtype=np.int64))
+    assert not kernels.kernels().band_lu(flat, M, kl, ku, ab.shape[0], np.empty(M, dtype=np.int64))
 
 
 @pytest.mark.parametrize("name", sorted(OBSERVATIONS))
@@ -166,7 +166,7 @@ def test_riccati_solves_the_stage_system_as_a_dense_solve(N):
     K = np.block([[H, E.T], [E, np.zeros((meq, meq))]])
     rhs = rng.standard_normal(n + meq)
     ref = np.linalg.solve(K, rhs)
-    k = ipm_kernel.kernels()
+    k = kernels.kernels()
     P, Kv, FtPG, rt = np.empty((N + 1, 3, 3)), np.empty((N, 3)), np.empty((N, 3)), np.empty(N)
     assert k.ric_factor(N, Hx, Hu, F, G, P, Kv, FtPG, rt)
     sol = rhs.copy()
@@ -181,7 +181,7 @@ def test_riccati_reports_a_non_positive_pivot():
     _, _, Hx, Hu, F, G, _, _ = _lq_system(N, np.random.default_rng(0))
     Hu[1] = -1e9  # r_1 = R_1 + G'P G < 0: the system is not that of a convex QP
     P, Kv, FtPG, rt = np.empty((N + 1, 3, 3)), np.empty((N, 3)), np.empty((N, 3)), np.empty(N)
-    assert not ipm_kernel.kernels().ric_factor(N, Hx, Hu, F, G, P, Kv, FtPG, rt)
+    assert not kernels.kernels().ric_factor(N, Hx, Hu, F, G, P, Kv, FtPG, rt)
 
 
 @pytest.mark.parametrize("name", sorted(OBSERVATIONS))

@@ -1,23 +1,33 @@
-r"""The interior point's iterations compiled: one call per solve (numba, when installed).
+r"""mpc-qp's compiled kernels (numba, when installed): one call per solve, sharing one band LU.
 
-:class:`~mpc_acc.controllers.mpc_qp.ipm.BandedIpm` runs the same method in numpy,
-one array operation at a time: about 60 calls per iteration whose overhead, not
-their arithmetic, is most of the ~170 us an iteration costs at N = 50. This
-module runs the whole of :meth:`BandedIpm.solve`'s loop in one compiled function:
-the band LU with partial pivoting (LAPACK's unblocked ``dgbtf2`` algorithm, on
-the same ``dgbtrf`` band storage), its two triangular solves, the sparse
-products, the ratio tests and the residual updates. The method is the same:
-the same start, Mehrotra's predictor and corrector with ``sigma = (mu_aff /
-mu)^3``, one step length for primal and dual, the residuals scaled by ``1 - a``
-and recomputed before stopping, the same tolerances, cap and stall rule. Its
-iterates differ from numpy's only by rounding (the LU sums in another order).
+Each runs, in one compiled function, a loop that the numpy code runs one array
+operation at a time (tens of calls, whose overhead rather than their arithmetic
+was most of their cost):
 
-numba compiles it on first use and caches the machine code on disk
+* :func:`solve_kernel`: the whole of
+  :meth:`~mpc_acc.controllers.mpc_qp.ipm.BandedIpm.solve`'s loop, Mehrotra's
+  predictor-corrector with the same start, step rule, residual updates,
+  tolerances, cap and stall rule. Its Newton system is factorised either by the
+  band LU below or (the default) by a Riccati recursion over the stages
+  (``_ric_factor``, ``_ric_solve``): the two slacks of each stage eliminated, then
+  the backward recursion on 3 states and 1 input, about a fifth of the band LU's
+  flops and better conditioned on badly scaled QPs;
+* :func:`candidates`: the banded path's candidate loop in its fixing form
+  (:mod:`~mpc_acc.controllers.mpc_qp.paths.banded`);
+* :func:`soft_search`: the soft banded path's search
+  (:mod:`~mpc_acc.controllers.mpc_qp.paths.banded_soft`).
+
+The band LU with partial pivoting is LAPACK's unblocked ``dgbtf2`` algorithm on
+the same column-major band storage (the same pivots as ``dgbtrf``), with its two
+triangular solves. The iterates and candidates differ from the numpy code's
+only by rounding.
+
+numba compiles them on first use and caches the machine code on disk
 (``cache=True``), so only the first process on a machine pays the compilation
-(10-14 s measured on 2 vCPUs); later processes load it, which with numba's own
-start-up costs 0.5-0.9 s once per process, when the first mpc-qp controller is
-built (its iteration cost is measured then), never inside the loop.
-:data:`AVAILABLE` is False when numba cannot be imported, and the numpy method
+(10-20 s measured on 2 vCPUs); later processes load them, which with numba's own
+start-up costs 0.5-1 s once per process, when the first mpc-qp controller is
+built (it runs each kernel once then), never inside the loop.
+:data:`AVAILABLE` is False when numba cannot be imported, and the numpy code
 runs instead.
 """
 
@@ -29,7 +39,7 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["AVAILABLE", "REASONS", "candidates", "kernels", "solve_kernel"]
+__all__ = ["AVAILABLE", "REASONS", "candidates", "kernels", "soft_search", "solve_kernel"]
 
 REASONS = ("converged", "iteration cap", "stalled", "numerical")
 """The kernel's reason codes 0-3, in :class:`~mpc_acc.controllers.mpc_qp.ipm.IpmResult`'s words."""
@@ -425,6 +435,56 @@ def _solve(M: int, kl: int, ku: int, ld: int, ab0: Any, flat_h: Any, Hp: Any,
     return it, reason, res, z.copy()
 
 
+def _rows(A_ptr: Any, A_idx: Any, A_val: Any, x: Any, lb: Any, ub: Any, ax: Any, below: Any, above: Any,
+          row_tol: float) -> bool:
+    # A x (CSC, column by column, as scipy's csc_matvec) and each row's violation of its
+    # bounds; returns whether every row is within row_tol (NaN is not).
+    ax[:] = 0.0
+    for c in range(x.size):
+        xc = x[c]
+        for e in range(A_ptr[c], A_ptr[c + 1]):
+            ax[A_idx[e]] += A_val[e] * xc
+    ok = True
+    for r in range(lb.size):
+        below[r] = lb[r] - ax[r]
+        above[r] = ax[r] - ub[r]
+        if not (below[r] <= row_tol and above[r] <= row_tol):
+            ok = False
+    return ok
+
+
+def _wrong_signs(lam: Any, lower: Any, upper: Any, dual_tol: float, wrong: Any) -> bool:
+    # Active rows whose multiplier has the wrong sign (certificate.wrong_signs); returns whether any.
+    found = False
+    for i in range(lam.size):
+        w = (lower[i] and lam[i] > dual_tol) or (upper[i] and lam[i] < -dual_tol)
+        wrong[i] = w
+        if w:
+            found = True
+    return found
+
+
+def _update(lower: Any, upper: Any, wrong: Any, rows: Any, below: Any, above: Any, row_tol: float) -> bool:
+    # The primal-dual active-set update: violated rows enter, wrong-signed ones leave; returns
+    # whether the set changed.
+    changed = False
+    for i in range(lower.size):
+        r = rows[i]
+        nl = (lower[i] and not wrong[i]) or below[r] > row_tol
+        nu = (upper[i] and not wrong[i]) or above[r] > row_tol
+        if nl != lower[i] or nu != upper[i]:
+            changed = True
+        lower[i] = nl
+        upper[i] = nu
+    return changed
+
+
+def _guess(guesses: Any, gi: int, lower: Any, upper: Any) -> None:
+    for i in range(lower.size):
+        lower[i] = guesses[gi, 0, i]
+        upper[i] = guesses[gi, 1, i]
+
+
 def _candidates(M: int, kl: int, ku: int, ld: int, base: Any, fx_flat: Any, fx_owner: Any, fx_col: Any,
                 stat: Any, fx_diag: Any, fx_pos: Any, eq_pos: Any, eq_rows: Any, var_pos: Any, variables: Any,
                 A_ptr: Any, A_idx: Any, A_val: Any, br: Any, soft_start: int, lb: Any, ub: Any,
@@ -434,7 +494,6 @@ def _candidates(M: int, kl: int, ku: int, ld: int, base: Any, fx_flat: Any, fx_o
     # system of the active set (lower | upper), solve it, check every row and the multipliers'
     # signs, update the set. Returns (code, tried): 0 accepted (x, lam, sol hold it), 1 a soft
     # or slack row violated (below, above, wrong hold that candidate), 2 given up.
-    n = x.size
     m = lb.size
     nb = br.size
     ab = np.empty(base.size)
@@ -468,50 +527,136 @@ def _candidates(M: int, kl: int, ku: int, ld: int, base: Any, fx_flat: Any, fx_o
         x[:] = 0.0
         for i in range(variables.size):
             x[variables[i]] = sol[var_pos[i]]
-        # Rows: A x (CSC, column by column) against the bounds.
-        ax[:] = 0.0
-        for c in range(n):
-            xc = x[c]
-            for e in range(A_ptr[c], A_ptr[c + 1]):
-                ax[A_idx[e]] += A_val[e] * xc
-        for r in range(m):
-            below[r] = lb[r] - ax[r]
-            above[r] = ax[r] - ub[r]
-        ok = True
-        soft_bad = False
-        for r in range(m):
-            if not (below[r] <= row_tol and above[r] <= row_tol):
-                ok = False
-                if r >= soft_start:
-                    soft_bad = True
-        for e in range(nb):
-            lam[e] = 0.0
+        ok = _rows(A_ptr, A_idx, A_val, x, lb, ub, ax, below, above, row_tol)
+        lam[:] = 0.0
         for e in range(fx_flat.size):
             j = fx_owner[e]
             if lower[j] or upper[j]:
                 lam[j] -= stat[e] * sol[fx_col[e]]
-        any_wrong = False
-        for e in range(nb):
-            w = (lower[e] and lam[e] > dual_tol) or (upper[e] and lam[e] < -dual_tol)
-            wrong[e] = w
-            if w:
-                any_wrong = True
+        any_wrong = _wrong_signs(lam, lower, upper, dual_tol, wrong)
         if ok and not any_wrong:
             return 0, tried
-        if soft_bad:
-            return 1, tried
-        changed = False
-        for e in range(nb):
-            r = br[e]
-            nl = (lower[e] and not wrong[e]) or below[r] > row_tol
-            nu = (upper[e] and not wrong[e]) or above[r] > row_tol
-            if nl != lower[e] or nu != upper[e]:
-                changed = True
-            lower[e] = nl
-            upper[e] = nu
-        if not changed:
+        for r in range(soft_start, m):
+            if not (below[r] <= row_tol and above[r] <= row_tol):
+                return 1, tried
+        if not _update(lower, upper, wrong, br, below, above, row_tol):
             return 2, tried
     return 2, tried
+
+
+def _soft_search(M: int, kl: int, ku: int, ld: int, base: Any, cons_flat: Any, cons_mult: Any, cons_vals: Any,
+                 mdiag_flat: Any, stat_flat: Any, stat_fix: Any, stat_scale: Any, stat_vals: Any, stat_col: Any,
+                 fix_diag: Any, coef: Any, mi: Any, fi: Any, bound_pos: Any, fix_pos: Any, var_pos: Any,
+                 eq_pos: Any, eq_rows: Any, q: Any, q_fix: Any, A_ptr: Any, A_idx: Any, A_val: Any, cand: Any,
+                 lb: Any, ub: Any, lb_c: Any, ub_c: Any, soft_idx: Any, slack_of_soft: Any, guesses: Any,
+                 budget: int, reg: float, conflict: float, row_tol: float, dual_tol: float,
+                 lower: Any, upper: Any, x: Any, lam: Any, sol: Any) -> Any:
+    # The soft banded path's search (BandedSoftPath._search): the guesses in order, then
+    # primal-dual updates, within ``budget`` candidates, each one factorisation of the
+    # regularised system of its active set. Returns (code, factorisations): 0 accepted (lower,
+    # upper, x, lam, sol hold it), 2 given up.
+    n = x.size
+    m = lb.size
+    nc = cand.size
+    ng = guesses.shape[0]
+    ab = np.empty(base.size)
+    piv = np.empty(M, dtype=np.int64)
+    ax = np.empty(m)
+    below = np.empty(m)
+    above = np.empty(m)
+    bound = np.empty(nc)
+    g = np.empty(fi.size)
+    wrong = np.empty(nc, dtype=np.bool_)
+    gi = 1
+    _guess(guesses, 0, lower, upper)
+    made = 0
+    for _ in range(budget):
+        ab[:] = base
+        for e in range(cons_flat.size):
+            j = mi[cons_mult[e]]
+            if lower[j] or upper[j]:
+                ab[cons_flat[e]] = cons_vals[e]
+        for k in range(mi.size):
+            if lower[mi[k]] or upper[mi[k]]:
+                ab[mdiag_flat[k]] = -reg
+        for e in range(stat_flat.size):
+            j = fi[stat_fix[e]]
+            if lower[j] or upper[j]:
+                ab[stat_flat[e]] *= stat_scale[e]
+        for k in range(fi.size):
+            if lower[fi[k]] or upper[fi[k]]:
+                ab[fix_diag[k]] += coef[k]
+        made += 1
+        if not _band_lu(ab, M, kl, ku, ld, piv):
+            if gi >= ng:
+                break
+            _guess(guesses, gi, lower, upper)
+            gi += 1
+            continue
+        for i in range(nc):
+            bound[i] = ub_c[i] if upper[i] else (lb_c[i] if lower[i] else 0.0)
+        sol[:] = 0.0
+        for i in range(n):
+            sol[var_pos[i]] = -q[i]
+        for i in range(eq_pos.size):
+            sol[eq_pos[i]] = lb[eq_rows[i]]
+        for k in range(mi.size):
+            sol[bound_pos[k]] = bound[mi[k]]
+        for k in range(fi.size):
+            j = fi[k]
+            if lower[j] or upper[j]:
+                sol[fix_pos[k]] = bound[j] + reg * sol[fix_pos[k]] / coef[k]
+        _band_solve(ab, M, kl, ku, ld, piv, sol)
+        finite = True
+        for i in range(M):
+            if not np.isfinite(sol[i]):
+                finite = False
+        if not finite:
+            break
+        for i in range(n):
+            x[i] = sol[var_pos[i]]
+        g[:] = 0.0
+        for e in range(stat_fix.size):
+            g[stat_fix[e]] += stat_vals[e] * sol[stat_col[e]]
+        lam[:] = 0.0
+        for k in range(mi.size):
+            lam[mi[k]] = sol[bound_pos[k]]
+        for k in range(fi.size):
+            j = fi[k]
+            lam[j] = (-q_fix[k] - g[k]) / coef[k] if (lower[j] or upper[j]) else 0.0
+        clash = False
+        for i in range(nc):
+            if not (abs(lam[i]) <= conflict):  # NaN too
+                clash = True
+        if clash:
+            # A soft row held hard (its slack at zero) that the other rows contradict: free
+            # its slack; any other conflict: the next guess, or the end.
+            freed = False
+            for k in range(soft_idx.size):
+                si = soft_idx[k]
+                if lower[si] or upper[si]:
+                    sl = slack_of_soft[k]
+                    if lower[sl] and abs(lam[sl]) > conflict:
+                        lower[sl] = False
+                        freed = True
+            if freed:
+                continue
+            if gi < ng:
+                _guess(guesses, gi, lower, upper)
+                gi += 1
+                continue
+            break
+        ok = _rows(A_ptr, A_idx, A_val, x, lb, ub, ax, below, above, row_tol)
+        any_wrong = _wrong_signs(lam, lower, upper, dual_tol, wrong)
+        if ok and not any_wrong:
+            return 0, made
+        if gi < ng:
+            _guess(guesses, gi, lower, upper)
+            gi += 1
+            continue
+        if not _update(lower, upper, wrong, cand, below, above, row_tol):
+            break
+    return 2, made
 
 
 _KERNELS: SimpleNamespace | None = None
@@ -527,10 +672,12 @@ def kernels() -> SimpleNamespace:
         # Each function calls the others through this module's globals: rebind them compiled.
         g = globals()
         for name in ("_csr_mul", "_band_lu", "_band_solve", "_ric_factor", "_ric_solve", "_ratio", "_max_abs",
-                     "_residuals", "_solve", "_candidates"):
+                     "_residuals", "_solve", "_rows", "_wrong_signs", "_update", "_guess", "_candidates",
+                     "_soft_search"):
             g[name] = jit(g[name])
         _KERNELS = SimpleNamespace(band_lu=g["_band_lu"], band_solve=g["_band_solve"], ric_factor=g["_ric_factor"],
-                                   ric_solve=g["_ric_solve"], solve=g["_solve"], candidates=g["_candidates"])
+                                   ric_solve=g["_ric_solve"], solve=g["_solve"], candidates=g["_candidates"],
+                                   soft_search=g["_soft_search"])
     return _KERNELS
 
 
@@ -553,3 +700,14 @@ def candidates(*args: Any) -> tuple[int, int]:
     """
     code, tried = kernels().candidates(*args)
     return int(code), int(tried)
+
+
+def soft_search(*args: Any) -> tuple[int, int]:
+    """Run the soft banded path's compiled search (its output arrays are filled in place).
+
+    Returns ``(code, factorisations)``: code 0 a candidate was accepted, 2 given up; the
+    arguments are those of the private ``_soft_search``, assembled by
+    :class:`~mpc_acc.controllers.mpc_qp.paths.banded_soft.BandedSoftPath`.
+    """
+    code, made = kernels().soft_search(*args)
+    return int(code), int(made)
