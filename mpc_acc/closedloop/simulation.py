@@ -28,6 +28,7 @@ from typing import Literal
 import numpy as np
 
 from mpc_acc.closedloop.faults import SensorFaults
+from mpc_acc.closedloop.heap import frozen_heap
 from mpc_acc.closedloop.metrics import STEP_BUDGET_FRACTION, compute_metrics, solver_stats
 from mpc_acc.closedloop.plant import Follower, FollowerState
 from mpc_acc.closedloop.result import SimResult, proper_headway
@@ -141,57 +142,58 @@ def simulate(
     leader_faults: dict[str, int] = {}  # steps the controller held or lost the leader
     statuses: dict[str, int] = {}  # solver status of each step, e.g. which path answered mpc-qp
     collision_time: float | None = None
-    for k in range(n):
-        t = k * dt
-        st = plant.state
-        u0 = plant.commanded_accel
-        obs = sensor.observe(t, st, u0)
-        _check_finite(t, st, obs)
-        if obs.gap <= 0.0:
-            # The colliding sample is part of the run (its gap <= 0 is the run's min_gap); no
-            # command follows it, the last one still applies.
-            collision_time = t
-            for col, val in ((t_c, t), (x_c, st.x), (v_c, st.v), (a_c, st.a), (gap_c, obs.gap),
-                             (xl_c, sensor.leader_x), (vl_c, obs.v_l), (al_c, obs.a_l), (jerk_c, math.nan),
-                             (acmd_c, acmd_c[-1] if acmd_c else st.a), (st_c, 0.0), (rate_c, math.nan)):
-                col.append(val)
-            break
-        if k == 0:
-            ctrl.reset(sensor.detect(obs))  # a run starts with a working sensor: no fault at the reset
-        seen = sensor.report(obs)
-        t0 = time.perf_counter()
-        cmd = ctrl.step(seen)
-        elapsed = time.perf_counter() - t0
-        plant.apply(cmd, dt)
-        jerk = cmd.jerk
-        if jerk is not None:
-            # What the plant received: its commanded acceleration at the end of the step (before
-            # the standstill rule resets a negative one); without lag u0 is st.a.
-            acmd = u0 + jerk * dt
-        else:
-            jerk, acmd = math.nan, float(cmd.accel)  # type: ignore[arg-type]
-        rate_c.append(plant.accel_rate)
-        t_c.append(t)
-        x_c.append(st.x)
-        v_c.append(st.v)
-        a_c.append(st.a)
-        gap_c.append(obs.gap)
-        xl_c.append(sensor.leader_x)
-        vl_c.append(obs.v_l)
-        al_c.append(obs.a_l)
-        jerk_c.append(jerk)
-        acmd_c.append(acmd)
-        st_c.append(elapsed)
-        modes.append(cmd.mode)
-        status = cmd.info.get("status")
-        if isinstance(status, str):
-            status = str(status)  # a status enum (str-valued) is counted under its plain string
-            statuses[status] = statuses.get(status, 0) + 1
-        held = cmd.info.get("leader")
-        if held in ("held", "lost"):
-            leader_faults[held] = leader_faults.get(held, 0) + 1
-        if progress is not None:
-            progress(k + 1, n)
+    with frozen_heap():  # no full garbage collection inside a step (see closedloop.heap)
+        for k in range(n):
+            t = k * dt
+            st = plant.state
+            u0 = plant.commanded_accel
+            obs = sensor.observe(t, st, u0)
+            _check_finite(t, st, obs)
+            if obs.gap <= 0.0:
+                # The colliding sample is part of the run (its gap <= 0 is the run's min_gap); no
+                # command follows it, the last one still applies.
+                collision_time = t
+                for col, val in ((t_c, t), (x_c, st.x), (v_c, st.v), (a_c, st.a), (gap_c, obs.gap),
+                                 (xl_c, sensor.leader_x), (vl_c, obs.v_l), (al_c, obs.a_l), (jerk_c, math.nan),
+                                 (acmd_c, acmd_c[-1] if acmd_c else st.a), (st_c, 0.0), (rate_c, math.nan)):
+                    col.append(val)
+                break
+            if k == 0:
+                ctrl.reset(sensor.detect(obs))  # a run starts with a working sensor: no fault at the reset
+            seen = sensor.report(obs)
+            t0 = time.perf_counter()
+            cmd = ctrl.step(seen)
+            elapsed = time.perf_counter() - t0
+            plant.apply(cmd, dt)
+            jerk = cmd.jerk
+            if jerk is not None:
+                # What the plant received: its commanded acceleration at the end of the step (before
+                # the standstill rule resets a negative one); without lag u0 is st.a.
+                acmd = u0 + jerk * dt
+            else:
+                jerk, acmd = math.nan, float(cmd.accel)  # type: ignore[arg-type]
+            rate_c.append(plant.accel_rate)
+            t_c.append(t)
+            x_c.append(st.x)
+            v_c.append(st.v)
+            a_c.append(st.a)
+            gap_c.append(obs.gap)
+            xl_c.append(sensor.leader_x)
+            vl_c.append(obs.v_l)
+            al_c.append(obs.a_l)
+            jerk_c.append(jerk)
+            acmd_c.append(acmd)
+            st_c.append(elapsed)
+            modes.append(cmd.mode)
+            status = cmd.info.get("status")
+            if isinstance(status, str):
+                status = str(status)  # a status enum (str-valued) is counted under its plain string
+                statuses[status] = statuses.get(status, 0) + 1
+            held = cmd.info.get("leader")
+            if held in ("held", "lost"):
+                leader_faults[held] = leader_faults.get(held, 0) + 1
+            if progress is not None:
+                progress(k + 1, n)
     cols = {key: np.array(col, dtype=np.float64) for key, col in (
         ("t", t_c), ("x", x_c), ("v", v_c), ("a", a_c), ("gap", gap_c), ("x_l", xl_c), ("v_l", vl_c),
         ("a_l", al_c), ("jerk", jerk_c), ("acmd", acmd_c), ("st", st_c))}

@@ -38,6 +38,7 @@ from typing import Any
 
 import numpy as np
 
+from mpc_acc.closedloop.heap import frozen_heap
 from mpc_acc.closedloop.leaders import Leader
 from mpc_acc.closedloop.metrics import compute_metrics, solver_stats
 from mpc_acc.closedloop.plant import Follower, FollowerState
@@ -333,12 +334,13 @@ def run_sumo(scenario: SumoScenario, controller: str | None = None, *, backend: 
             api.simulationStep()  # vehicles departing at 0 are on the road after it: the run's t = 0
             n = scenario.steps
             per_step = np.zeros((n, 4))  # wall, controllers, SUMO step, vehicles
-            for k in range(n):
-                t0 = time.perf_counter()
-                t_ctrl, t_sim = loop.step(k)
-                per_step[k] = (time.perf_counter() - t0, t_ctrl, t_sim, max(len(loop.active), 1))
-                if progress is not None:
-                    progress(k + 1, n)
+            with frozen_heap():  # no full garbage collection inside a step (see closedloop.heap)
+                for k in range(n):
+                    t0 = time.perf_counter()
+                    t_ctrl, t_sim = loop.step(k)
+                    per_step[k] = (time.perf_counter() - t0, t_ctrl, t_sim, max(len(loop.active), 1))
+                    if progress is not None:
+                        progress(k + 1, n)
             wall = time.perf_counter() - wall0
         finally:
             api.close()
