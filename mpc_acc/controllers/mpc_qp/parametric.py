@@ -31,6 +31,7 @@ The per-step cost is linear in N (``W`` has ``O(N)`` rows and nine columns).
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any
 
@@ -53,7 +54,8 @@ except ImportError:  # pragma: no cover
 FloatArray = npt.NDArray[np.float64]
 BoolArray = npt.NDArray[np.bool_]
 
-__all__ = ["DUAL_TOL", "ROW_TOL", "THETA", "ParametricMap", "build", "prediction_basis", "regime", "theta"]
+__all__ = ["DUAL_TOL", "ROW_TOL", "THETA", "Factors", "ParametricMap", "build", "prediction_basis", "regime",
+           "theta"]
 
 #: Names of the parameter vector's entries (``v_l`` is the leader speed floored at 0).
 THETA = ("1", "gap0", "v0", "a0", "v_l", "a_l", "v_l^2", "v_l*a_l", "a_l^2")
@@ -220,9 +222,38 @@ def _matmul(A: Any, X: FloatArray) -> FloatArray:
     return out
 
 
+@dataclass(frozen=True)
+class Factors:
+    """The factorised banded KKT system of one active set, and where its bounds and multipliers sit.
+
+    Attributes
+    ----------
+    lay : BandedLayout
+        The layout the factors belong to (its equality rows, variables and rows).
+    lu, piv
+        gbtrf factors of its matrix for the active set.
+    bound_rows : ndarray
+        Every bound row (the order of the active set).
+    bound_at : ndarray
+        For each bound row, the KKT position of its right-hand side while active: its
+        multiplier's row (the multiplier form) or its variable's stationarity row (the
+        fixing form of :mod:`~mpc_acc.controllers.mpc_qp.paths.banded`).
+    multipliers : callable
+        ``multipliers(sol) -> lam``: the bound rows' multipliers (rows) of solutions
+        (columns); zero for inactive ones.
+    """
+
+    lay: BandedLayout
+    lu: FloatArray
+    piv: Any
+    bound_rows: npt.NDArray[np.intp]
+    bound_at: npt.NDArray[np.intp]
+    multipliers: Callable[[FloatArray], FloatArray]
+
+
 def build(
     key: tuple[float, int, float, int, float], Px: FloatArray, active: tuple[BoolArray, BoolArray],
-    lay: BandedLayout, lu: FloatArray, piv: Any, step: StepData,
+    fac: Factors, step: StepData,
     basis: tuple[tuple[FloatArray, FloatArray, FloatArray], tuple[FloatArray, FloatArray, FloatArray]],
 ) -> ParametricMap | None:
     """Build the map from the banded factors of an active set (None if not finite).
@@ -231,11 +262,8 @@ def build(
     ----------
     key, Px, active
         As in :class:`ParametricMap`.
-    lay : BandedLayout
-        The banded layout the factors belong to
-        (:class:`~mpc_acc.controllers.mpc_qp.paths.banded.BandedLayout`).
-    lu, piv
-        gbtrf factors of that layout's KKT matrix for ``active``.
+    fac : Factors
+        The factorised system of ``active`` (either form).
     step : StepData
         The step whose banded solve this is: its constraint matrix (this grid's
         values), row bounds (only the constant rows are read: the initial-state and
@@ -244,6 +272,7 @@ def build(
     basis
         :func:`prediction_basis` of the regime on this grid.
     """
+    lay = fac.lay
     A, lb, ub, q, L = step.A, step.lower, step.upper, step.q, step.layout
     N, r_dyn, iu, isg, r_slack = L.N, L.r_dyn, L.iu, L.isg, L.r_slack
     hw = step.headway
@@ -279,15 +308,15 @@ def build(
     R = np.zeros((lay.M, k))
     R[lay.eq_pos] = LB[eq] - AZ[eq]
     lower, upper = active
-    br = lay.bound_rows
+    br = fac.bound_rows
+    act = lower | upper
     if br.size:
-        act = lower | upper
         rows_b = br[act]
         val = np.where(upper[act], ub[rows_b], lb[rows_b])
         Rb = -AZ[rows_b]
         Rb[:, 0] += val
-        R[lay.bound_pos[act]] = Rb
-    sol, info = dgbtrs(lu, lay.kl, lay.ku, R, piv)
+        R[fac.bound_at[act]] = Rb
+    sol, info = dgbtrs(fac.lu, lay.kl, lay.ku, R, fac.piv)
     if info != 0:
         return None
 
@@ -297,6 +326,8 @@ def build(
     AX = _matmul(A, Zs)
     Y = np.zeros((m, k))
     Y[lay.rows] = sol[lay.row_pos]
+    lam_all = fac.multipliers(sol) if br.size else np.zeros((0, k))
+    Y[br] = lam_all
     Y[r_slack:, 0] = -q[isg:]
 
     # Check rows, each "<= 0": every inequality row within its finite bounds and the active
@@ -318,7 +349,7 @@ def build(
     c[:, 0] -= ub[hi_rows] + ROW_TOL
     checks.append(c)
     if br.size:
-        lam = sol[lay.bound_pos]
+        lam = lam_all
         c = np.concatenate([lam[lower], -lam[upper]])
         c[:, 0] -= DUAL_TOL
         checks.append(c)

@@ -21,9 +21,8 @@ and the bound's multiplier is recovered afterwards from that stationarity row,
 multiplier unknown per bound row (kl = ku = 7, 10 N + 6 unknowns, an inactive
 bound's row reading "its multiplier is zero") after eliminating those rows, so
 the candidate is the same up to rounding, at a fifth of the factorisation's cost
-(gbtrf: ~17 against ~85 us at N = 50). The parametric maps are still built on
-the system with the bound rows (:func:`~mpc_acc.controllers.mpc_qp.parametric.build`
-reads the multipliers from its solution). With numba the candidate loop of the
+(gbtrf: ~14 against ~40-85 us at N = 50); the parametric maps are built on it
+too (:meth:`BandedPath.map_factors`). With numba the candidate loop of the
 fixing form runs in one compiled call
 (:func:`~mpc_acc.controllers.mpc_qp.kernels.candidates`, the same steps with the
 interior point's band LU); ``ipm_compiled = false``: LAPACK and numpy.
@@ -37,6 +36,7 @@ from typing import ClassVar
 
 import numpy as np
 import numpy.typing as npt
+import scipy.sparse as sp
 from scipy.linalg.lapack import dgbtrf, dgbtrs
 
 from mpc_acc.controllers.mpc_qp import kernels
@@ -52,6 +52,7 @@ from mpc_acc.controllers.mpc_qp.certificate import (
 )
 from mpc_acc.controllers.mpc_qp.data import StepData
 from mpc_acc.controllers.mpc_qp.layout import QpLayout, RowKind
+from mpc_acc.controllers.mpc_qp.parametric import Factors
 from mpc_acc.controllers.mpc_qp.solution import Solution, SolveStatus, Stage
 from mpc_acc.controllers.mpc_qp.warm import SolutionMemory
 
@@ -239,6 +240,31 @@ class BandedPath:
         abf[self._fx_flat[act[self._fx_owner]]] = 0.0  # the fixed variables' stationarity rows ...
         abf[self._fx_diag[act]] = 1.0  # ... read x_i = bound
         return self._factorise(self.layouts[0], key, Px, tag, ab)
+
+    def map_factors(self, key: float, Ax: FloatArray, Px: FloatArray, act: BoolArray) -> Factors | None:
+        """The factorised system of an active set for a parametric map (the form the candidates use).
+
+        None if it is singular.
+        """
+        br = self.layouts[1].bound_rows
+        if self.fixing and act.any():
+            fac = self.factor_fixing(key, Ax, Px, act)
+            if fac is None:
+                return None
+            lay = self.layouts[0]
+            stat = self.fixing_base(key, Ax, Px)[1]
+            on = act[self._fx_owner]
+            # lambda = -(P x + E'y) over each active bound's stationarity row; zero when inactive.
+            S = sp.csr_matrix((-stat[on], (self._fx_owner[on], self._fx_col[on])), shape=(br.size, lay.M))
+            return Factors(lay, fac[0], fac[1], br, self._fx_pos, lambda sol: np.asarray(S @ sol, dtype=float))
+        bounds = bool(act.any())
+        lay = self.layouts[1] if bounds else self.layouts[0]
+        fac = self.factor(lay, key, Ax, Px, act if bounds else None)
+        if fac is None:
+            return None
+        pos = lay.bound_pos if bounds else np.zeros(br.size, dtype=np.intp)
+        return Factors(lay, fac[0], fac[1], br, pos,
+                       lambda sol: sol[pos] if bounds else np.zeros((br.size, sol.shape[1])))
 
     def _kernel(self, step: StepData, lower: BoolArray, upper: BoolArray) -> tuple[int, int, tuple[FloatArray, ...],
                                                                                   BoolArray]:

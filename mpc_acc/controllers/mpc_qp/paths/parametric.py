@@ -117,14 +117,11 @@ class ParametricPath:
         if any(pm.key == key and pm.Px is Px and pm.active[0].tobytes() + pm.active[1].tobytes() == seen[2]
                for pm in self.maps):
             return  # built already (its certificate failed on this step's data)
-        act = lower | upper
-        bounds = bool(act.any())
-        lay = self._banded.layouts[1] if bounds else self._banded.layouts[0]
-        fac = self._banded.factor(lay, key[0], step.A.data, Px, act if bounds else None)
+        fac = self._banded.map_factors(key[0], step.A.data, Px, lower | upper)
         if fac is None:
             return
         basis = parametric.prediction_basis(leader_prediction, step.tk, self._t_accel, key[3])
-        pm = parametric.build(key, Px, (lower, upper), lay, fac[0], fac[1], step, basis)
+        pm = parametric.build(key, Px, (lower, upper), fac, step, basis)
         if pm is None:
             return
         if len(self.maps) >= _MAPS_KEPT:
