@@ -14,7 +14,8 @@ the interior point's Newton system moved the 7 runs with interior-point steps by
 most 1.5e-13, every solve-path count equal; the banded path's fixing form moved 7 runs
 by at most 1.6e-13, every count equal; its candidates compiled (numba's band LU and
 solve instead of LAPACK's) moved 16 runs by at most 2.3e-14, and the soft banded
-path's search compiled 6 runs by at most 5.8e-13, every count equal. Regenerate it
+path's search compiled 6 runs by at most 5.8e-13, and the parametric maps built on
+the fixing form's factors udds/mpc-qp by 2.7e-16, every count equal. Regenerate it
 only for
 an intended change of behaviour, and say why in the commit::
 
