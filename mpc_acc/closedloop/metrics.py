@@ -166,7 +166,7 @@ def _realised_jerk_excess(jerk: FloatArray, accel_rate: FloatArray | None, jl_v:
 
 
 def solver_stats(step_time: FloatArray, modes: Sequence[str], ctrl: object,
-                 step_budget_s: float | None = None) -> dict[str, Any]:
+                 step_budget_s: float | None = None, idle_time: FloatArray | None = None) -> dict[str, Any]:
     """Steps, failures, fallbacks and step-time statistics of a run.
 
     Parameters
@@ -182,18 +182,27 @@ def solver_stats(step_time: FloatArray, modes: Sequence[str], ctrl: object,
     step_budget_s : float, optional
         Time budget of one controller step [s]; None: no budget (the
         over-budget counts are then 0).
+    idle_time : ndarray, optional
+        Wall time of the controller's ``idle()`` after each step [s] (its work for
+        later steps, once the command is out); it counts towards the budget.
 
     Returns
     -------
     dict
         ``steps``, the counters, ``median_step_s``, ``p95_step_s``,
         ``max_step_s``, ``p99_step_s``, ``p999_step_s`` (99.9th percentile) [s],
-        ``step_budget_s`` [s] (or None), ``over_budget_steps`` (steps whose
-        time exceeded the budget, strictly), ``over_budget_share`` (those
-        steps / steps) and ``modes`` (steps per mode).
+        ``max_idle_s``, ``p99_idle_s`` (the ``idle()`` after a step) and
+        ``max_period_s`` (step plus idle, the controller's share of a control
+        period) [s], ``step_budget_s`` [s] (or None), ``over_budget_steps``
+        (steps whose time plus idle exceeded the budget, strictly),
+        ``over_budget_share`` (those steps / steps) and ``modes`` (steps per mode).
     """
     st = step_time
-    over = int(np.count_nonzero(st > step_budget_s)) if step_budget_s is not None else 0
+    idle = np.zeros(st.size) if idle_time is None else np.asarray(idle_time, dtype=np.float64)[:st.size]
+    if idle.size < st.size:  # a run that stopped at a collision: no idle after its last step
+        idle = np.concatenate([idle, np.zeros(st.size - idle.size)])
+    period = st + idle
+    over = int(np.count_nonzero(period > step_budget_s)) if step_budget_s is not None else 0
     return {
         "steps": int(st.size),
         "failures": int(getattr(ctrl, "failures", 0)),
@@ -210,6 +219,9 @@ def solver_stats(step_time: FloatArray, modes: Sequence[str], ctrl: object,
         # The tail: a step that misses the control period is a failure whatever the median.
         "p99_step_s": float(np.percentile(st, 99)) if st.size else 0.0,
         "p999_step_s": float(np.percentile(st, 99.9)) if st.size else 0.0,
+        "max_idle_s": float(np.max(idle)) if st.size else 0.0,
+        "p99_idle_s": float(np.percentile(idle, 99)) if st.size else 0.0,
+        "max_period_s": float(np.max(period)) if st.size else 0.0,
         "step_budget_s": None if step_budget_s is None else float(step_budget_s),
         "over_budget_steps": over,
         "over_budget_share": over / st.size if st.size else 0.0,

@@ -137,6 +137,7 @@ def simulate(
     jerk_c: list[float] = []
     acmd_c: list[float] = []
     st_c: list[float] = []
+    idle_c: list[float] = []  # the controller's idle() after each step [s]
     rate_c: list[float] = []  # the realised jerk: largest |a'| of each step while the car moved
     modes: list[str] = []
     leader_faults: dict[str, int] = {}  # steps the controller held or lost the leader
@@ -165,6 +166,10 @@ def simulate(
             cmd = ctrl.step(seen)
             elapsed = time.perf_counter() - t0
             plant.apply(cmd, dt)
+            # The command is out: the controller's work for later steps (controllers.base.Controller.idle).
+            t1 = time.perf_counter()
+            ctrl.idle()
+            idle_c.append(time.perf_counter() - t1)
             jerk = cmd.jerk
             if jerk is not None:
                 # What the plant received: its commanded acceleration at the end of the step (before
@@ -206,7 +211,8 @@ def simulate(
         collision=collision_time is not None, limits=scenario.limits, dt=dt,
         accel_rate=np.array(rate_c, dtype=np.float64),
     )
-    stats = solver_stats(cols["st"][: len(modes)], modes, ctrl, budget)  # the controller's steps
+    stats = solver_stats(cols["st"][: len(modes)], modes, ctrl, budget,  # the controller's steps
+                         idle_time=np.array(idle_c, dtype=np.float64))
     stats["leader_held_steps"] = leader_faults.get("held", 0)
     stats["leader_lost_steps"] = leader_faults.get("lost", 0)
     stats["statuses"] = dict(sorted(statuses.items()))

@@ -189,3 +189,11 @@ class Controller(ABC):
     @abstractmethod
     def step(self, obs: Observation) -> Command:
         """The command for the step that starts at ``obs.t``; never NaN."""
+
+    def idle(self) -> None:  # noqa: B027 - a hook: most controllers have nothing to do
+        """Work for later steps that can wait until the command is out (none by default).
+
+        A loop calls it after each step, once the command is sent; a controller
+        that does something here (mpc-qp builds its parametric maps) gives the same
+        commands whether or not it is called.
+        """

@@ -155,6 +155,10 @@ class LagCompensation(Controller):
         self._last_v = 0.0
         self.inner.reset(self.model_observation(obs))
 
+    def idle(self) -> None:
+        """The inner controller's work between steps."""
+        self.inner.idle()
+
     def step(self, obs: Observation) -> Command:
         """The inner controller's command for the model state, capped near standstill."""
         model = self.model_observation(obs)

@@ -349,6 +349,10 @@ class SafetyShield(Controller):
         self._last_va = (v, a)
         return obs
 
+    def idle(self) -> None:
+        """The inner controller's work between steps."""
+        self.inner.idle()
+
     def step(self, obs: Observation) -> Command:
         """The inner command if it keeps the state safe, else the braking law (or emergency braking)."""
         prev_va = self._last_va

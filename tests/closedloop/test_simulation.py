@@ -163,20 +163,24 @@ def test_minjerk_scalar_step_is_the_closed_form(v0, a0, xT, vT, aT, T):
 class _ScriptedClock:
     """A stand-in for the simulation's ``time`` module: step k takes exactly ``ticks[k] / 1024`` s.
 
-    The clock reads ``k + ticks[k] / 1024`` at the end of step k (dyadic, so the difference is exact).
+    Four readings per step: the step's start ``k`` and end ``k + ticks[k] / 1024``, then the
+    controller's ``idle()`` from ``k + 1/2`` to ``k + 1/2 + idle[k] / 1024`` (dyadic, so the
+    differences are exact).
     """
 
-    def __init__(self, ticks):
+    def __init__(self, ticks, idle=None):
         self.ticks, self.calls = list(ticks), 0
+        self.idle = list(idle) if idle is not None else [0] * len(self.ticks)
 
     def perf_counter(self):
-        k, end = divmod(self.calls, 2)
+        k, phase = divmod(self.calls, 4)
         self.calls += 1
-        return float(k) + (self.ticks[k] / 1024.0 if end else 0.0)
+        return float(k) + (0.0, self.ticks[k] / 1024.0, 0.5, 0.5 + self.idle[k] / 1024.0)[phase]
 
 
 def test_step_time_tails_and_over_budget_count_on_known_step_times(problems_dir, monkeypatch):
-    # Step k takes (k % 10) / 1024 s; the budget 5/1024 s is exceeded (strictly) by the steps with k % 10 >= 6.
+    # Step k takes (k % 10) / 1024 s; the budget 5/1024 s is exceeded (strictly) by the steps with
+    # k % 10 >= 6, and by those with k % 10 == 5 once their idle() of 1/1024 s counts.
     import mpc_acc.closedloop.simulation as simulation
 
     ticks = [k % 10 for k in range(100)]
@@ -191,7 +195,11 @@ def test_step_time_tails_and_over_budget_count_on_known_step_times(problems_dir,
     assert sv["p99_step_s"] == pytest.approx(np.percentile(res.step_time, 99))
     assert sv["p999_step_s"] == pytest.approx(np.percentile(res.step_time, 99.9))
     assert sv["median_step_s"] <= sv["p95_step_s"] <= sv["p99_step_s"] <= sv["p999_step_s"] <= sv["max_step_s"]
-    assert sv["max_step_s"] == 9 / 1024
+    assert sv["max_step_s"] == 9 / 1024 == sv["max_period_s"] and sv["max_idle_s"] == 0.0
+    idle = [1 if k % 10 == 5 else 0 for k in range(100)]
+    monkeypatch.setattr(simulation, "time", _ScriptedClock(ticks, idle))
+    sv = simulate(sc, step_budget_s=5 / 1024).solver
+    assert sv["over_budget_steps"] == 50 and sv["max_idle_s"] == 1 / 1024 and sv["max_step_s"] == 9 / 1024
     monkeypatch.setattr(simulation, "time", _ScriptedClock(ticks))
     none = simulate(sc, step_budget_s=None).solver
     assert none["step_budget_s"] is None and none["over_budget_steps"] == 0 and none["over_budget_share"] == 0.0

@@ -4,7 +4,9 @@ For the OSQP backend the chain is parametric, closed form, banded, banded with
 soft rows, cached KKT, OSQP (each one only when its option is on); for a
 qpsolvers backend it is that backend alone. The first path that answers wins; a
 banded answer (or a soft banded one whose set holds no soft row) also teaches the
-parametric path its map.
+parametric path its map. That lesson is only for later steps, so it waits until
+the command is out: :meth:`SolveChain.learn` runs it, called by the controller's
+``idle()`` between steps, or at the start of the next solve if nobody called it.
 """
 
 from __future__ import annotations
@@ -35,15 +37,33 @@ class SolveChain:
     def __init__(self, paths: Sequence[SolvePath], parametric: ParametricPath | None = None) -> None:
         self.paths = tuple(paths)
         self.parametric = parametric
+        self._pending: StepData | None = None
 
     def solve(self, step: StepData) -> Solution:
-        """The first answer of the paths for the step (built up to each path's stage)."""
+        """The first answer of the paths for the step (built up to each path's stage).
+
+        A lesson of the last solve still pending (:meth:`learn` not called) is taken
+        first, before ``step`` is rebuilt for a new observation... so callers that
+        never call :meth:`learn` get the same answers, paying for it here.
+        """
         for path in self.paths:
             if step.stage < path.stage:
                 step.advance(path.stage)
             sol = path.try_solve(step)
             if sol is not None:
                 if self.parametric is not None and (sol.status is _BANDED or sol.status is _BANDED_SOFT):
-                    self.parametric.learn(step)  # a set with soft rows leaves memory.active None: no map
+                    self._pending = step  # a set with soft rows leaves memory.active None: no map
                 return sol
         raise AssertionError("the last solve path always answers")  # pragma: no cover
+
+    def learn(self) -> bool:
+        """Teach the parametric path the last solve's banded answer, if one is pending.
+
+        Must run before the step's QP is rebuilt for the next observation (its data
+        are read). Returns whether there was one.
+        """
+        step, self._pending = self._pending, None
+        if step is None or self.parametric is None:
+            return False
+        self.parametric.learn(step)
+        return True

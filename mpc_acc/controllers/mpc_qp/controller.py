@@ -401,9 +401,20 @@ class MpcQpController(Controller):
         return self._plan(obs.t, obs.v, obs.a, obs.gap, obs.v_l, obs.a_l, leader, t_rem or 0.0,
                           self.config.v_set, None)
 
+    def idle(self) -> None:
+        """Between steps: build the parametric map the last step's banded answer teaches.
+
+        The map serves later steps only, so its cost (a banded solve of nine
+        right-hand sides, 0.2-0.5 ms at N = 50, on a few % of the steps) need not
+        delay the command: a loop calls this after sending it. Without the call the
+        next step builds it first (the same plans either way).
+        """
+        self._chain.learn()
+
     def _plan(self, t0: float, v0: float, a0: float, gap0: float, v_l: float, a_l: float,
               leader: bool, t_rem: float, v_set: float, prev: Plan | None) -> Plan:
         step = self._data
+        self._chain.learn()  # a lesson of the last step that no idle() took: before the data change
         step.begin(t0, v0, a0, gap0, v_l, a_l, leader, t_rem, v_set, prev)
         sol = self._chain.solve(step)
         N = self._N

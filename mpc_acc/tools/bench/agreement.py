@@ -136,6 +136,11 @@ class ShadowedController(Controller):
         self.ref_jerk: list[float] = []
         self.fallback: list[bool] = []
 
+    def idle(self) -> None:
+        """Both controllers' work between steps."""
+        self.primary.idle()
+        self.reference.idle()
+
     def reset(self, obs: Observation) -> None:
         """Reset both controllers."""
         self.primary.reset(obs)

@@ -228,3 +228,46 @@ def test_equality_residual_bound_is_enforced():
     th, norm = parametric.theta(cfg.headway(15.0, 15.0) + 0.5, 15.0, 0.0, 15.0, 0.0)
     assert pm.evaluate(th, norm) is not None
     assert replace(pm, eq_residual=2.0 * parametric.ROW_TOL / norm).evaluate(th, norm) is None
+
+
+@pytest.mark.parametrize("scenario", ["udds", "stop_and_go"])
+def test_maps_built_between_steps_give_the_same_plans(scenario):
+    # The map a banded answer teaches is built by idle(), after the command; a loop that never
+    # calls idle() gets it built at the start of the next step instead: the same commands, the
+    # same maps and path counts, and idle() then finds nothing left to build.
+    from mpc_acc.closedloop.scenario import load_scenario
+    from mpc_acc.closedloop.simulation import simulate
+    from mpc_acc.controllers import make_controller
+
+    sc = load_scenario(shipped_path(scenario), ["simulation.duration=60", "controller.options.step_budget=0"])
+    runs = []
+    for call_idle in (True, False):
+        ctrl = make_controller("mpc-qp", sc.config_for("mpc-qp"))
+        inner = ctrl.inner
+        built = []  # (taken in idle(), a lesson was pending) of every learn() call
+        learn, idle = inner._chain.learn, inner.idle
+        where = {"idle": False}
+
+        def counting(learn=learn, built=built, where=where):
+            did = learn()
+            built.append((where["idle"], did))
+            return did
+
+        def idling(idle=idle, where=where):
+            where["idle"] = True
+            idle()
+            where["idle"] = False
+
+        inner._chain.learn = counting
+        inner.idle = idling
+        if not call_idle:
+            ctrl.idle = lambda: None  # the loop's idle() does nothing: the next step catches up
+        runs.append((simulate(sc, ctrl), inner, built))
+    (a, ca, ba), (b, cb, bb) = runs
+    np.testing.assert_array_equal(a.jerk_cmd, b.jerk_cmd)
+    assert ca.paths["parametric"].hits == cb.paths["parametric"].hits > 100
+    assert len(ca.paths["parametric"].maps) == len(cb.paths["parametric"].maps) > 0
+    taken_a = [in_idle for in_idle, did in ba if did]
+    taken_b = [in_idle for in_idle, did in bb if did]
+    assert len(taken_a) == len(taken_b) > 0  # as many lessons, between steps or at the next one
+    assert all(taken_a) and not any(taken_b)
