@@ -489,29 +489,33 @@ def _candidates(M: int, kl: int, ku: int, ld: int, base: Any, fx_flat: Any, fx_o
                 stat: Any, fx_diag: Any, fx_pos: Any, eq_pos: Any, eq_rows: Any, var_pos: Any, variables: Any,
                 A_ptr: Any, A_idx: Any, A_val: Any, br: Any, soft_start: int, lb: Any, ub: Any,
                 lower: Any, upper: Any, tries: int, row_tol: float, dual_tol: float,
-                x: Any, lam: Any, sol: Any, below: Any, above: Any, wrong: Any) -> Any:
+                x: Any, lam: Any, sol: Any, below: Any, above: Any, wrong: Any, ab: Any, piv: Any,
+                reuse: bool, factored: Any) -> Any:
     # The banded path's candidate loop in the fixing form (BandedPath.try_solve): factorise the
     # system of the active set (lower | upper), solve it, check every row and the multipliers'
-    # signs, update the set. Returns (code, tried): 0 accepted (x, lam, sol hold it), 1 a soft
-    # or slack row violated (below, above, wrong hold that candidate), 2 given up.
+    # signs, update the set. Returns (code, tried, valid): code 0 accepted (x, lam, sol hold it),
+    # 1 a soft or slack row violated (below, above, wrong hold that candidate), 2 given up;
+    # valid: ab and piv hold the LU of the set in ``factored``. With ``reuse`` they hold that
+    # of the first candidate's set already (the last call's).
     m = lb.size
     nb = br.size
-    ab = np.empty(base.size)
-    piv = np.empty(M, dtype=np.int64)
     ax = np.empty(m)
     tried = 0
     while tried < tries:
         tried += 1
-        ab[:] = base
-        for e in range(fx_flat.size):
-            j = fx_owner[e]
-            if lower[j] or upper[j]:
-                ab[fx_flat[e]] = 0.0
-        for e in range(nb):
-            if lower[e] or upper[e]:
-                ab[fx_diag[e]] = 1.0
-        if not _band_lu(ab, M, kl, ku, ld, piv):
-            return 2, tried
+        if not (reuse and tried == 1):
+            ab[:] = base
+            for e in range(fx_flat.size):
+                j = fx_owner[e]
+                if lower[j] or upper[j]:
+                    ab[fx_flat[e]] = 0.0
+            for e in range(nb):
+                on = lower[e] or upper[e]
+                factored[e] = on
+                if on:
+                    ab[fx_diag[e]] = 1.0
+            if not _band_lu(ab, M, kl, ku, ld, piv):
+                return 2, tried, False
         sol[:] = 0.0
         for i in range(eq_pos.size):
             sol[eq_pos[i]] = lb[eq_rows[i]]
@@ -523,7 +527,7 @@ def _candidates(M: int, kl: int, ku: int, ld: int, base: Any, fx_flat: Any, fx_o
         _band_solve(ab, M, kl, ku, ld, piv, sol)
         for i in range(M):
             if not np.isfinite(sol[i]):
-                return 2, tried
+                return 2, tried, True
         x[:] = 0.0
         for i in range(variables.size):
             x[variables[i]] = sol[var_pos[i]]
@@ -535,13 +539,13 @@ def _candidates(M: int, kl: int, ku: int, ld: int, base: Any, fx_flat: Any, fx_o
                 lam[j] -= stat[e] * sol[fx_col[e]]
         any_wrong = _wrong_signs(lam, lower, upper, dual_tol, wrong)
         if ok and not any_wrong:
-            return 0, tried
+            return 0, tried, True
         for r in range(soft_start, m):
             if not (below[r] <= row_tol and above[r] <= row_tol):
-                return 1, tried
+                return 1, tried, True
         if not _update(lower, upper, wrong, br, below, above, row_tol):
-            return 2, tried
-    return 2, tried
+            return 2, tried, True
+    return 2, tried, True
 
 
 def _soft_search(M: int, kl: int, ku: int, ld: int, base: Any, cons_flat: Any, cons_mult: Any, cons_vals: Any,
@@ -691,15 +695,16 @@ def solve_kernel(*args: Any) -> tuple[int, str, float, np.ndarray]:
     return int(it), REASONS[int(code)], float(res), z
 
 
-def candidates(*args: Any) -> tuple[int, int]:
+def candidates(*args: Any) -> tuple[int, int, bool]:
     """Run the banded path's compiled candidate loop (its output arrays are filled in place).
 
-    Returns ``(code, tried)``: code 0 a candidate was accepted, 1 a soft or slack row
-    was violated, 2 given up; the arguments are those of the private ``_candidates``,
-    assembled by :class:`~mpc_acc.controllers.mpc_qp.paths.banded.BandedPath`.
+    Returns ``(code, tried, valid)``: code 0 a candidate was accepted, 1 a soft or slack
+    row was violated, 2 given up; valid: the LU buffers hold the factors of the set in
+    ``factored``. The arguments are those of the private ``_candidates``, assembled by
+    :class:`~mpc_acc.controllers.mpc_qp.paths.banded.BandedPath`.
     """
-    code, tried = kernels().candidates(*args)
-    return int(code), int(tried)
+    code, tried, valid = kernels().candidates(*args)
+    return int(code), int(tried), bool(valid)
 
 
 def soft_search(*args: Any) -> tuple[int, int]:

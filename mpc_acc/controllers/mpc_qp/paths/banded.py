@@ -140,6 +140,11 @@ class BandedPath:
         self._base_f: FloatArray = np.zeros(0)
         self._base_vals: FloatArray = np.zeros(0)
         self._soft_start = self._soft.start
+        # The compiled kernel's LU buffers, and the (grid, P, set) whose factors they hold.
+        self._k_ab: FloatArray = np.zeros(0)
+        self._k_piv = np.empty(self.layouts[0].M, dtype=np.int64)
+        self._k_factored = np.zeros(self._nb, dtype=bool)
+        self._k_tag: tuple[float, FloatArray, bytes] | None = None
 
     def _fixing_maps(self, L: QpLayout) -> bool:
         """Index maps of the fixing form on the system without bound rows; False if a bound row does not fit it."""
@@ -274,16 +279,24 @@ class BandedPath:
         :func:`~mpc_acc.controllers.mpc_qp.kernels.candidates`.
         """
         lay = self.layouts[0]
-        self.fixing_base(step.T_h, step.Ax, step.Px)
+        key, Px = step.T_h, step.Px
+        self.fixing_base(key, step.Ax, Px)
         A = step.A
         nb = self._nb
         x, lam, sol = np.empty(self._n), np.empty(nb), np.empty(lay.M)
         below, above, wrong = np.empty(self._m), np.empty(self._m), np.empty(nb, dtype=bool)
-        code, tried = kernels.candidates(
+        if self._k_ab.size != self._base_f.size:
+            self._k_ab = np.empty(self._base_f.size)
+        # The factors in the buffers serve the first candidate when they are of its system.
+        tag = self._k_tag
+        reuse = tag is not None and tag[0] == key and tag[1] is Px and tag[2] == (lower | upper).tobytes()
+        code, tried, valid = kernels.candidates(
             lay.M, lay.kl, lay.ku, lay.shape[0], self._base_f, self._fx_flat_f, self._fx_owner, self._fx_col,
             self._base_vals, self._fx_diag_f, self._fx_pos, lay.eq_pos, lay.eq_rows, lay.var_pos, lay.variables,
             A.indptr, A.indices, A.data, self.layouts[1].bound_rows, self._soft_start, step.lbd, step.ubd,
-            lower, upper, 1 + self._max_updates, ROW_TOL, DUAL_TOL, x, lam, sol, below, above, wrong)
+            lower, upper, 1 + self._max_updates, ROW_TOL, DUAL_TOL, x, lam, sol, below, above, wrong,
+            self._k_ab, self._k_piv, reuse, self._k_factored)
+        self._k_tag = (key, Px, self._k_factored.tobytes()) if valid else None
         return code, tried, (x, lam, sol, below, above), wrong
 
     def warm_up(self, step: StepData) -> None:
