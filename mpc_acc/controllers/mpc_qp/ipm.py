@@ -280,6 +280,8 @@ class BandedIpm:
     riccati : bool
         Whether the compiled kernel factorises by the Riccati recursion (the layout has the
         stage structure it needs).
+    riccati_fallbacks : int
+        Solves the Riccati recursion ended as "numerical" and the band LU took over.
     M, kl, ku : int
         Order and bandwidths of the KKT system.
     pairs : list of tuple
@@ -384,6 +386,7 @@ class BandedIpm:
         self._abf = self._ab.reshape(-1, order="F")  # a view (column-major)
         self._ric = _RiccatiMaps(L, self.pairs, self._E, self._E_src)
         self.riccati = bool(self.compiled and riccati and self._ric.ok)
+        self.riccati_fallbacks = 0
         self._dyn_key: FloatArray | None = None
         self._dyn: tuple[FloatArray, FloatArray, bool] = (np.zeros((N, 3, 3)), np.zeros((N, 3)), False)
         self.iter_cost_s = 0.0
@@ -507,12 +510,30 @@ class BandedIpm:
                 self._dyn = rm.dynamics(Ax)
                 self._dyn_key = Ax
             Fd, Gd, dyn_ok = self._dyn
-            it_k, reason_k, res_k, z_k = kernels.solve_kernel(
-                self.M, kl, ku, self.shape[0], ab0.reshape(-1, order="F"), flat_h, Hp, G.indptr, G.indices,
-                G.data, S.indptr, S.indices, S.data, St.indptr, St.indices, St.data, Pf.indptr, Pf.indices, Pv,
-                E.indptr, E.indices, Ev, Et.indptr, Et.indices, Etv, q, b, h, var_pos, eq_pos, x, y, z0,
-                floor, cap, stall, EPS_RES, EPS_MU, STALL_MU, STEP_TO_BOUNDARY,
-                self.riccati and dyn_ok, rm.N, rm.slot, rm.hs0, rm.vx, rm.vu, Fd, Gd)
+            ric = self.riccati and dyn_ok
+            x0, y0 = (x.copy(), y.copy()) if ric else (x, y)
+
+            def run(ric: bool, cap: int) -> tuple[int, str, float, FloatArray]:
+                return kernels.solve_kernel(
+                    self.M, kl, ku, self.shape[0], ab0.reshape(-1, order="F"), flat_h, Hp, G.indptr, G.indices,
+                    G.data, S.indptr, S.indices, S.data, St.indptr, St.indices, St.data, Pf.indptr, Pf.indices,
+                    Pv, E.indptr, E.indices, Ev, Et.indptr, Et.indices, Etv, q, b, h, var_pos, eq_pos, x, y, z0,
+                    floor, cap, stall, EPS_RES, EPS_MU, STALL_MU, STEP_TO_BOUNDARY,
+                    ric, rm.N, rm.slot, rm.hs0, rm.vx, rm.vu, Fd, Gd)
+
+            it_k, reason_k, res_k, z_k = run(ric, cap)
+            if ric and reason_k == "numerical":
+                # The Riccati recursion lost its accuracy (a pivot r <= 0, or a step not finite):
+                # measured on 1 of 2000 stress cases, where barrier weights of ~1e10 cancel in its
+                # subtraction. The band LU with pivoting starts again from the same point.
+                self.riccati_fallbacks += 1
+                x[:], y[:] = x0, y0
+                left = cap - it_k
+                if self.iter_cost_s and deadline < math.inf:
+                    left = min(left, max(0, int((deadline - time.perf_counter()) / self.iter_cost_s)))
+                if left > 0:
+                    it2, reason_k, res_k, z_k = run(False, left)
+                    it_k += it2
             if by_clock and reason_k == "iteration cap":
                 reason_k = "deadline"
             return self._result(sd, x, y, z_k, it_k, reason_k, res_k)

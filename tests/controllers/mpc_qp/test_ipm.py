@@ -306,3 +306,34 @@ def test_short_horizons_solve_every_step(scenario, dt):
     r = simulate(sc, "mpc-qp")
     assert r.solver["failures"] == 0 and r.solver["fallbacks"] == 0
     assert r.metrics["collisions"] == 0
+
+
+def test_riccati_hands_a_solve_it_loses_to_the_band_lu():
+    # Stress case 844 at lag 0.5 s (tools.stress.random_case): at one step the Riccati recursion
+    # ends "numerical" after 13 warm iterations (barrier weights of ~1e10 cancel in its
+    # subtraction) where the band LU converges; before the fallback the cold retry failed too and
+    # OSQP ran out of the step's budget. Now the band LU takes over from the same start: no
+    # failure, nothing handed to OSQP, the closed loop of the band LU alone to 1e-6.
+    pytest.importorskip("numba")
+    from dataclasses import replace
+
+    from mpc_acc.closedloop.simulation import simulate
+    from mpc_acc.controllers import make_controller
+    from mpc_acc.tools.stress import random_case
+
+    runs = []
+    for riccati in (True, False):
+        sc = random_case(np.random.default_rng(844), PROFILES["jis-d0801"], duration=20.0, controller="mpc-qp",
+                         lag=0.5)
+        cfg = sc.config_for("mpc-qp")
+        cfg = replace(cfg, options={**cfg.options, "step_budget": 0.0, "ipm_riccati": riccati})
+        ctrl = make_controller("mpc-qp", cfg)
+        inner = ctrl
+        while not hasattr(inner, "paths"):
+            inner = inner.inner
+        runs.append((simulate(sc, ctrl), inner.paths["ipm"]))
+    (a, pa), (b, pb) = runs
+    assert pa.ipm.riccati and pa.ipm.riccati_fallbacks >= 1 and pa.handed_over == 0
+    assert a.solver["failures"] == 0 and a.solver["deadline_misses"] == 0
+    assert not pb.ipm.riccati and pb.ipm.riccati_fallbacks == 0
+    np.testing.assert_allclose(a.jerk_cmd, b.jerk_cmd, rtol=0, atol=1e-6)
