@@ -342,7 +342,7 @@ class BandedIpm:
         pm_r = [pairs[(i, j)] for i, j in zip(p_row.tolist(), p_col.tolist(), strict=True)]
         pm_r2 = [pairs[(j, i)] for i, j in zip(p_row.tolist(), p_col.tolist(), strict=True) if i != j]
         pm_c = list(range(p_row.size)) + [e for e, (i, j) in enumerate(zip(p_row, p_col, strict=True)) if i != j]
-        self._Pmap = sp.csr_matrix((np.ones(len(pm_c)), (pm_r + pm_r2, pm_c)), shape=(nh, p_row.size))
+        self._Pmap = _Csr(sp.csr_matrix((np.ones(len(pm_c)), (pm_r + pm_r2, pm_c)), shape=(nh, p_row.size)))
         h_rows = pos_var[np.array([i for i, _ in pairs], dtype=np.intp)]
         h_cols = pos_var[np.array([j for _, j in pairs], dtype=np.intp)]
         # The equality rows' entries of A, in both triangles of the KKT system.
@@ -396,7 +396,7 @@ class BandedIpm:
     def _p_values(self, Px: FloatArray) -> tuple[FloatArray, FloatArray]:
         """(P's part of the Hessian entries, values of the full symmetric P); cached by identity."""
         if self._P_key is not Px:
-            self._P_vals = (np.asarray(self._Pmap @ Px, dtype=float), Px[self._P_src])
+            self._P_vals = (self._Pmap.mul(Px), Px[self._P_src])
             self._P_key = Px
         return self._P_vals
 
