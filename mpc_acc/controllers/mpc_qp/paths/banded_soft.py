@@ -404,7 +404,9 @@ class BandedSoftPath:
             nc = self._nc
             lower = np.zeros(nc, dtype=bool)
             lower[self._slack_idx] = True
+            made = self.factorisations
             self._kernel(step, [(lower, np.zeros(nc, dtype=bool))], 1)
+            self.factorisations = made  # not one of the controller's
 
     def _search(self, step: StepData, guesses: list[tuple[BoolArray, BoolArray]], budget: int, t0: float,
                 count: bool) -> Solution | None:
