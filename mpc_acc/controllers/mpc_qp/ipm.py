@@ -488,15 +488,6 @@ class BandedIpm:
             y = np.zeros(meq)
             floor = COLD_FLOOR
             z0 = np.full(ns, floor)
-        # Slacks and multipliers in one buffer (and their steps in another): the ratio test
-        # and the update are then one operation each.
-        tz = np.empty(2 * ns)
-        dtz = np.empty(2 * ns)
-        t, z = tz[:ns], tz[ns:]
-        dt, dz = dtz[:ns], dtz[ns:]
-        z[:] = z0
-        Sx = S.mul(x)
-        t[:] = np.maximum(Sx - h, floor)
         if self.compiled and polish is None:
             # The same iterations in one compiled call. No clock inside: the iterations that fit
             # before the deadline at the measured cost of a compiled iteration are its cap.
@@ -537,6 +528,16 @@ class BandedIpm:
             if by_clock and reason_k == "iteration cap":
                 reason_k = "deadline"
             return self._result(sd, x, y, z_k, it_k, reason_k, res_k)
+
+        # Slacks and multipliers in one buffer (and their steps in another): the ratio test
+        # and the update are then one operation each. (The compiled kernel starts them itself.)
+        tz = np.empty(2 * ns)
+        dtz = np.empty(2 * ns)
+        t, z = tz[:ns], tz[ns:]
+        dt, dz = dtz[:ns], dtz[ns:]
+        z[:] = z0
+        Sx = S.mul(x)
+        t[:] = np.maximum(Sx - h, floor)
 
         def residuals() -> tuple[FloatArray, FloatArray, FloatArray, float]:
             # With the stationarity's scale: 1 + its largest term (the multipliers of hard rows
