@@ -282,6 +282,9 @@ class BandedIpm:
         stage structure it needs).
     riccati_fallbacks : int
         Solves the Riccati recursion ended as "numerical" and the band LU took over.
+    iter_cost_band_s : float
+        Measured cost of one band-LU iteration [s] (:meth:`calibrate`): the cap of a
+        solve handed from the recursion to the band LU.
     M, kl, ku : int
         Order and bandwidths of the KKT system.
     pairs : list of tuple
@@ -387,6 +390,7 @@ class BandedIpm:
         self._ric = _RiccatiMaps(L, self.pairs, self._E, self._E_src)
         self.riccati = bool(self.compiled and riccati and self._ric.ok)
         self.riccati_fallbacks = 0
+        self.iter_cost_band_s = 0.0
         self._dyn_key: FloatArray | None = None
         self._dyn: tuple[FloatArray, FloatArray, bool] = (np.zeros((N, 3, 3)), np.zeros((N, 3)), False)
         self.iter_cost_s = 0.0
@@ -520,8 +524,8 @@ class BandedIpm:
                 self.riccati_fallbacks += 1
                 x[:], y[:] = x0, y0
                 left = cap - it_k
-                if self.iter_cost_s and deadline < math.inf:
-                    left = min(left, max(0, int((deadline - time.perf_counter()) / self.iter_cost_s)))
+                if self.iter_cost_band_s and deadline < math.inf:
+                    left = min(left, max(0, int((deadline - time.perf_counter()) / self.iter_cost_band_s)))
                 if left > 0:
                     it2, reason_k, res_k, z_k = run(False, left)
                     it_k += it2
@@ -649,14 +653,26 @@ class BandedIpm:
         deadline whatever the load later, to within one iteration, which the share of
         the step budget left to the rest of the step covers. Returns the cost [s].
         """
-        self.iter_cost_s = 0.0
-        self.solve(Px, Ax, q, lb, ub, max_iter=50)
-        per: list[float] = []
-        for _ in range(max(1, repeats)):
-            t0 = time.perf_counter()
-            r = self.solve(Px, Ax, q, lb, ub, max_iter=50)
-            per.append((time.perf_counter() - t0) / max(1, r.iterations))
-        self.iter_cost_s = margin * min(per)
+        self.iter_cost_s = self.iter_cost_band_s = 0.0
+
+        def least() -> float:
+            self.solve(Px, Ax, q, lb, ub, max_iter=50)
+            per: list[float] = []
+            for _ in range(max(1, repeats)):
+                t0 = time.perf_counter()
+                r = self.solve(Px, Ax, q, lb, ub, max_iter=50)
+                per.append((time.perf_counter() - t0) / max(1, r.iterations))
+            return margin * min(per)
+
+        cost = least()
+        if self.riccati:  # the band LU's iterations too, for a solve handed to it (costlier)
+            self.riccati = False
+            try:
+                self.iter_cost_band_s = least()
+            finally:
+                self.riccati = True
+        self.iter_cost_s = cost
+        self.iter_cost_band_s = max(self.iter_cost_band_s, cost)
         return self.iter_cost_s
 
 

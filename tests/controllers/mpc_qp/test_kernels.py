@@ -111,6 +111,9 @@ def test_compiled_cap_stall_and_deadline():
     rs, rf = slow.solve(*args, far, max_iter=100, stall=2), fast.solve(*args, far, max_iter=100, stall=2)
     assert rs.reason == rf.reason and rs.iterations == rf.iterations
     fast.calibrate(*args)
+    # The band LU's iterations are timed too (the cap of a solve the recursion hands to it):
+    # dearer than the recursion's, and the measurement leaves the recursion on.
+    assert fast.riccati and fast.iter_cost_band_s >= fast.iter_cost_s > 0.0
     import time
 
     r = fast.solve(*args, deadline=time.perf_counter() + 0.5 * fast.iter_cost_s)
