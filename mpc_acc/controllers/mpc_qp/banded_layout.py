@@ -49,6 +49,16 @@ class BandedLayout:
     eq_rows: IntArray
     eq_pos: IntArray
 
+    def entries(self, flat: IntArray) -> tuple[IntArray, IntArray]:
+        """``(KKT row, KKT column)`` of flat positions in the dgbsv storage (the inverse of ``flat``)."""
+        M = self.M
+        col = flat % M
+        return flat // M - (self.kl + self.ku) + col, col
+
+    def col_major(self, flat: IntArray) -> IntArray:
+        """The same positions in the column-major band storage (LAPACK's and the compiled kernels' own)."""
+        return np.asarray(flat // self.M + (flat % self.M) * self.shape[0], dtype=np.intp)
+
 
 @dataclass(frozen=True)
 class SoftBandedLayout(BandedLayout):

@@ -383,16 +383,14 @@ class BandedIpm:
         self._P_key: FloatArray | None = None
         self._P_vals: tuple[FloatArray, FloatArray] = (np.zeros(nh), np.zeros(0))
         self._A_key: FloatArray | None = None
-        self._A_vals: tuple[FloatArray, FloatArray, FloatArray] = (np.zeros(self.shape, order="F"),
-                                                                   np.zeros(0), np.zeros(0))
+        self._A_vals: tuple[FloatArray, FloatArray, FloatArray, tuple[FloatArray, FloatArray, bool]] = (
+            np.zeros(self.shape, order="F"), np.zeros(0), np.zeros(0), (np.zeros((N, 3, 3)), np.zeros((N, 3)), False))
         self._ab = np.zeros(self.shape, order="F")
         self._abf = self._ab.reshape(-1, order="F")  # a view (column-major)
         self._ric = _RiccatiMaps(L, self.pairs, self._E, self._E_src)
         self.riccati = bool(self.compiled and riccati and self._ric.ok)
         self.riccati_fallbacks = 0
         self.iter_cost_band_s = 0.0
-        self._dyn_key: FloatArray | None = None
-        self._dyn: tuple[FloatArray, FloatArray, bool] = (np.zeros((N, 3, 3)), np.zeros((N, 3)), False)
         self.iter_cost_s = 0.0
 
     # ------------------------------------------------------------ per-step values
@@ -404,14 +402,15 @@ class BandedIpm:
             self._P_key = Px
         return self._P_vals
 
-    def _a_values(self, Ax: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray]:
-        """(banded storage holding E's entries, values of E, of E'); cached by identity."""
+    def _a_values(self, Ax: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray,
+                                                 tuple[FloatArray, FloatArray, bool]]:
+        """(band storage of E's entries, values of E, of E', the stages' dynamics); cached by identity."""
         if self._A_key is not Ax:
             ab0 = np.zeros(self.shape, order="F")
             vals = Ax[self._eq_src]
             f = ab0.reshape(-1, order="F")
             f[self._flat_e] = np.concatenate([vals, vals])
-            self._A_vals = (ab0, Ax[self._E_src], Ax[self._Et_src])
+            self._A_vals = (ab0, Ax[self._E_src], Ax[self._Et_src], self._ric.dynamics(Ax))
             self._A_key = Ax
         return self._A_vals
 
@@ -476,7 +475,7 @@ class BandedIpm:
         eq = self.eq
         b = lb[eq]
         Hp, Pv = self._p_values(Px)
-        ab0, Ev, Etv = self._a_values(Ax)
+        ab0, Ev, Etv, (Fd, Gd, dyn_ok) = self._a_values(Ax)
         Pf, E, Et = self._Pfull, self._E, self._Et
         meq = eq.size
         ab, abf, flat_h = self._ab, self._abf, self._flat_h
@@ -501,10 +500,6 @@ class BandedIpm:
                 if fit < cap:
                     cap, by_clock = fit, True
             rm = self._ric
-            if self._dyn_key is not Ax:
-                self._dyn = rm.dynamics(Ax)
-                self._dyn_key = Ax
-            Fd, Gd, dyn_ok = self._dyn
             ric = self.riccati and dyn_ok
             x0, y0 = (x.copy(), y.copy()) if ric else (x, y)
 

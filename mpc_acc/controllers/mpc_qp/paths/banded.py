@@ -150,8 +150,7 @@ class BandedPath:
         """Index maps of the fixing form on the system without bound rows; False if a bound row does not fit it."""
         lay = self.layouts[0]
         M, fl = lay.M, lay.flat
-        c_all = fl % M
-        r_all = fl // M - (lay.kl + lay.ku) + c_all
+        r_all, c_all = lay.entries(fl)
         n_stat = lay.p_src.size + lay.n_a  # the stationarity rows' entries come first
         pos_of_var = np.full(self._n, -1, dtype=np.intp)
         pos_of_var[lay.variables] = lay.var_pos
@@ -178,9 +177,8 @@ class BandedPath:
         self._fx_col = c_all[ent]
         self._fx_diag = (lay.kl + lay.ku) * M + pos
         # The same positions in the compiled kernel's column-major band storage.
-        ld = lay.shape[0]
-        self._fx_flat_f = self._fx_flat // M + (self._fx_flat % M) * ld
-        self._fx_diag_f = (lay.kl + lay.ku) + pos * ld
+        self._fx_flat_f = lay.col_major(self._fx_flat)
+        self._fx_diag_f = lay.col_major(self._fx_diag)
         return True
 
     def representable(self, y: FloatArray) -> bool:

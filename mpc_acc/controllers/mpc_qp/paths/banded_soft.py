@@ -63,7 +63,6 @@ __all__ = ["BandedSoftPath", "SoftFactors"]
 
 FloatArray = npt.NDArray[np.float64]
 BoolArray = npt.NDArray[np.bool_]
-IntArray = npt.NDArray[np.intp]
 Pivots = npt.NDArray[np.int32]
 
 _FACTORS_KEPT = 4  # gbtrf factorisations kept (the most recent systems)
@@ -193,15 +192,10 @@ class BandedSoftPath:
         self._base_last: _Base | None = None
         self._base_f: FloatArray = np.zeros(0)
         # The flat positions in the compiled kernel's column-major band storage.
-        M, ld = lay.M, lay.shape[0]
-
-        def col_major(flat: IntArray) -> IntArray:
-            return np.asarray(flat // M + (flat % M) * ld, dtype=np.intp)
-
-        self._cons_flat_f = col_major(self._cons_flat)
-        self._mdiag_flat_f = col_major(self._mdiag_flat)
-        self._stat_flat_f = col_major(self._stat_flat)
-        self._fix_diag_f = col_major(lay.fix_diag)
+        self._cons_flat_f = lay.col_major(self._cons_flat)
+        self._mdiag_flat_f = lay.col_major(self._mdiag_flat)
+        self._stat_flat_f = lay.col_major(self._stat_flat)
+        self._fix_diag_f = lay.col_major(lay.fix_diag)
         self.compiled = bool(compiled and kernels.AVAILABLE)
         # (grid key, Px, active set, factors) of the systems last used.
         self._factors: list[tuple[float, FloatArray, bytes, SoftFactors]] = []
