@@ -159,7 +159,8 @@ def braking_margin(gap: float, v: float, a: float, v_l: float, lim: LimitProfile
     return min(g(t) for t in cand if 0.0 <= t <= t_fs)
 
 
-def braking_margin_bound(gap: float, v: float, a: float, v_l: float, lim: LimitProfile, D_l: float) -> float:
+def braking_margin_bound(gap: float, v: float, a: float, v_l: float, lim: LimitProfile, D_l: float,
+                         J: float | None = None) -> float:
     """A cheap lower bound of :func:`braking_margin` (same arguments, same braking model).
 
     The gap of the braking model at the two ends of the follower's braking,
@@ -170,28 +171,40 @@ def braking_margin_bound(gap: float, v: float, a: float, v_l: float, lim: LimitP
     braking at least as hard as ``D``, the relative speed only grows while the
     leader moves and the gap only shrinks after it stops, so the gap has no
     interior minimum. NaN or infinite when an input is; callers must treat
-    only a finite value as a proof.
+    only a finite value as a proof. ``J``, when given, is ``lim.jerk_limit_at(v)``
+    already known to the caller (a constant jerk limit).
     """
     D = -lim.a_min
-    J = lim.jerk_limit_at(v)
+    if J is None:
+        J = lim.jerk_limit_at(v)
     if not (math.isfinite(D) and math.isfinite(J)):
         return gap
     D_b = D_l if D_l >= D else D
-    v = max(v, 0.0)
-    v_l = max(v_l, 0.0)
-    a = max(a, -D)
+    # max(x, c) is "c if c > x else x" and min(x, c) "c if c < x else x" (the builtins' order,
+    # so also for -0.0 and NaN), written out: this runs on every shielded step.
+    if 0.0 > v:
+        v = 0.0
+    if 0.0 > v_l:
+        v_l = 0.0
+    if -D > a:
+        a = -D
     # The follower's stop, as in braking_margin: ramp to -D, then hold it.
     t_r = (a + D) / J
-    t_s = max(0.0, (a + math.sqrt(a * a + 2.0 * J * v)) / J)
+    t_s = (a + math.sqrt(a * a + 2.0 * J * v)) / J
+    if not t_s > 0.0:
+        t_s = 0.0
     if t_s <= t_r:
         x_f = v * t_s + 0.5 * a * t_s * t_s - J * t_s**3 / 6.0
+        t_f = t_s
     else:
         v_r = v + a * t_r - 0.5 * J * t_r * t_r
         x_f = v * t_r + 0.5 * a * t_r * t_r - J * t_r**3 / 6.0 + 0.5 * v_r * v_r / D
-    tl = min(t_s if t_s <= t_r else t_r + max(v_r, 0.0) / D, v_l / D_b)
+        t_f = t_r + (0.0 if 0.0 > v_r else v_r) / D
+    t_lc = v_l / D_b
+    tl = t_lc if t_lc < t_f else t_f
     x_l = v_l * tl - 0.5 * D_b * tl * tl
     end = gap + x_l - x_f
-    return min(gap, end) - 1e-9 * (1.0 + abs(gap) + abs(x_f) + abs(x_l))
+    return (end if end < gap else gap) - 1e-9 * (1.0 + abs(gap) + abs(x_f) + abs(x_l))
 
 
 def _peak_displacement(v: float, a: float, jerk: float, dt: float) -> float:
@@ -240,6 +253,13 @@ class SafetyShield(Controller):
         # With an actuator lag the shield sees the lag model's state (LagCompensation): its
         # one-step prediction must then bound a model whose speed may be negative.
         self._model_coordinates = inner.config.actuator_lag > 0.0
+        # The per-step constants: the jerk limit when it does not depend on speed (jerk_limit_at
+        # returns exactly that value at every speed then), dt's powers, whether the comfort
+        # limits are finite (the shield passes every command through when they are not).
+        dt = inner.config.dt
+        self._J_const = float(lim.jerk_values[0]) if lim.jerk_is_constant else None
+        self._dt2, self._dt3 = dt**2, dt**3
+        self._limits_finite = math.isfinite(-lim.a_min) and (self._J_const is None or math.isfinite(self._J_const))
 
     @property
     def failures(self) -> int:
@@ -266,42 +286,46 @@ class SafetyShield(Controller):
         self._last_va = (obs.v if math.isfinite(obs.v) else 0.0, obs.a if math.isfinite(obs.a) else 0.0)
         self._emergency = False
 
-    def _next_state(self, obs: Observation, jerk: float, D_l: float) -> tuple[float, float, float, float]:
-        """Gap, follower speed and acceleration, leader speed after one step of ``jerk``.
+    def _safe_after(self, obs: Observation, jerk: float, D_l: float, threshold: float) -> bool:
+        """Whether the state after one step of ``jerk`` keeps the certificate at ``threshold``.
 
-        The leader's worst case over the step: it starts braking at ``D_l`` now.
+        The next state: gap, follower speed and acceleration, leader speed after one
+        step of ``jerk``, against the leader's worst case over the step (it starts
+        braking at ``D_l`` now). The exact test is ``braking_margin(next state) - J
+        dt^3 >= threshold``. The bound is a lower bound of the exact margin
+        (docs/safety.md), so a finite bound at or above ``threshold`` proves the
+        exact test passes; otherwise the exact test decides, as before.
         """
         dt = self.config.dt
-        v1 = obs.v + obs.a * dt + 0.5 * jerk * dt * dt
-        a1 = obs.a + jerk * dt
+        v, a, v_l = obs.v, obs.a, obs.v_l
+        v1 = v + a * dt + 0.5 * jerk * dt * dt
+        a1 = a + jerk * dt
         if self._model_coordinates:
             # The lag model's state (mpc_acc.controllers.lag): its speed may go negative while the
             # real car still rolls, and when the car stops the model keeps a positive a_cmd.
-            dx_f = _peak_displacement(obs.v, obs.a, jerk, dt)
+            dx_f = _peak_displacement(v, a, jerk, dt)
             if v1 < 0.0:
                 v1, a1 = 0.0, max(a1, 0.0)
         else:
             if v1 < 0.0:  # the plant stops inside the step
                 v1, a1 = 0.0, 0.0
-            dx_f = max(obs.v * dt + 0.5 * obs.a * dt**2 + jerk * dt**3 / 6.0, 0.0)
-        t_l = min(dt, max(obs.v_l, 0.0) / D_l)
-        dx_l = max(obs.v_l, 0.0) * t_l - 0.5 * D_l * t_l**2
-        v_l1 = max(obs.v_l - D_l * dt, 0.0)
-        return obs.gap + dx_l - dx_f, v1, a1, v_l1
-
-    def _safe_after(self, obs: Observation, jerk: float, D_l: float, threshold: float) -> bool:
-        """Whether the state after one step of ``jerk`` keeps the certificate at ``threshold``.
-
-        The exact test is ``braking_margin(next state) - J dt^3 >= threshold``.
-        The bound is a lower bound of the exact margin (docs/safety.md), so a
-        finite bound at or above ``threshold`` proves the exact test passes;
-        otherwise the exact test decides, as before.
-        """
-        dt = self.config.dt
+            dx_f = v * dt + 0.5 * a * self._dt2 + jerk * self._dt3 / 6.0
+            if dx_f < 0.0:
+                dx_f = 0.0
+        # The builtins' max(x, 0.0) and min(dt, x), written out (the same result for -0.0 and NaN).
+        v_lp = 0.0 if 0.0 > v_l else v_l
+        t_l = v_lp / D_l
+        if not t_l < dt:
+            t_l = dt
+        dx_l = v_lp * t_l - 0.5 * D_l * t_l**2
+        v_l1 = v_l - D_l * dt
+        if 0.0 > v_l1:
+            v_l1 = 0.0
+        gap1 = obs.gap + dx_l - dx_f
         lim = self.config.limits
-        gap1, v1, a1, v_l1 = self._next_state(obs, jerk, D_l)
-        allowance = lim.jerk_limit_at(obs.v) * dt**3
-        bound = braking_margin_bound(gap1, v1, a1, v_l1, lim, D_l) - allowance
+        J0 = self._J_const
+        allowance = (lim.jerk_limit_at(v) if J0 is None else J0) * self._dt3
+        bound = braking_margin_bound(gap1, v1, a1, v_l1, lim, D_l, J0) - allowance
         if threshold <= bound < math.inf:
             self.cheap_hits += 1
             return True
@@ -318,16 +342,18 @@ class SafetyShield(Controller):
         caution for ``hold_s``.
         """
         dt = self.config.dt
-        if self._track is not None:
-            age, gap, v_l = self._track
+        track = self._track
+        if track is not None:
+            age, gap, v_l = track
             # Propagate: the held leader brakes at D_l; the follower moved by its own odometry.
             dx_l = max(v_l * dt - 0.5 * self.D_l * dt * dt, 0.0) if v_l > 0 else 0.0
             dx_f = max(prev_va[0] * dt + 0.5 * prev_va[1] * dt * dt, 0.0)
-            self._track = (age + dt, gap + dx_l - dx_f, max(v_l - self.D_l * dt, 0.0))
-        seen = obs.has_leader and obs.gap <= self.config.detection_range
-        if seen and (self._track is None or obs.gap <= self._track[1] + self.shield.jump_tol
-                     or self._track[0] > self.shield.hold_s):
-            self._track = (0.0, obs.gap, obs.v_l)
+            track = self._track = (age + dt, gap + dx_l - dx_f, max(v_l - self.D_l * dt, 0.0))
+        g = obs.gap
+        seen = math.isfinite(g) and math.isfinite(obs.v_l) and math.isfinite(obs.a_l) \
+            and g <= self.config.detection_range  # obs.has_leader, inline
+        if seen and (track is None or g <= track[1] + self.shield.jump_tol or track[0] > self.shield.hold_s):
+            self._track = (0.0, g, obs.v_l)
             return obs
         if self._track is not None and self._track[0] <= self.shield.hold_s:
             self.held_steps += 1
@@ -356,7 +382,10 @@ class SafetyShield(Controller):
     def step(self, obs: Observation) -> Command:
         """The inner command if it keeps the state safe, else the braking law (or emergency braking)."""
         prev_va = self._last_va
-        obs = self._sanitise(obs)
+        if math.isfinite(obs.v) and math.isfinite(obs.a):
+            self._last_va = (obs.v, obs.a)  # _sanitise's case of a finite odometry, inline
+        else:
+            obs = self._sanitise(obs)
         cmd = self.inner.step(obs)
         obs = self._tracked(obs, prev_va)
         if cmd.jerk is not None and not math.isfinite(cmd.jerk):
@@ -372,8 +401,14 @@ class SafetyShield(Controller):
         jerk = cmd.jerk
         lim = self.config.limits
         dt = self.config.dt
-        J = lim.jerk_limit_at(obs.v)
-        if not math.isfinite(-lim.a_min) or not math.isfinite(J):
+        J0 = self._J_const
+        if J0 is None:
+            J = lim.jerk_limit_at(obs.v)
+            if not math.isfinite(-lim.a_min) or not math.isfinite(J):
+                return cmd
+        elif self._limits_finite:
+            J = J0
+        else:
             return cmd
         # The comfort limits hold for every command the shield lets through. Not
         # commands.clip_jerk: when no jerk reaches the comfort band in one step (lo > hi)

@@ -22,9 +22,17 @@ def clip_jerk(jerk: float, a: float, jl: float, config: ControllerConfig) -> flo
         jerk = 0.0
     lo = (lim.a_min - a) / dt if math.isfinite(lim.a_min) else -math.inf
     hi = (lim.a_max - a) / dt if math.isfinite(lim.a_max) else math.inf
-    jerk = min(max(jerk, lo), hi)
+    # min(max(jerk, lo), hi) and then the same with -jl, jl, in the builtins' order (max(x, c)
+    # is "c if c > x else x"), written out: every step of every jerk law comes through here.
+    if lo > jerk:
+        jerk = lo
+    if hi < jerk:
+        jerk = hi
     if math.isfinite(jl):
-        jerk = min(max(jerk, -jl), jl)
+        if -jl > jerk:
+            jerk = -jl
+        if jl < jerk:
+            jerk = jl
     return float(jerk)
 
 

@@ -228,6 +228,7 @@ class MpcQpController(Controller):
         self._jl0 = float(lim.jerk_values[0])
         self._hw = Headway.from_config(config)
         self._layout = QpLayout(config.horizon, tg_plan)
+        self._nx, self._iu = 3 * (config.horizon + 1), self._layout.iu  # the states' and jerks' offsets in z
         direct = backend in ("ipm", "osqp")  # the exact direct paths, then the last resort
         self._data = StepData(self._layout, config, o, tg_plan, fast_path=o.fast_path and direct)
         self._memory = SolutionMemory(self._layout)
@@ -416,20 +417,20 @@ class MpcQpController(Controller):
         step = self._data
         self._chain.learn()  # a lesson of the last step that no idle() took: before the data change
         step.begin(t0, v0, a0, gap0, v_l, a_l, leader, t_rem, v_set, prev)
-        sol = self._chain.solve(step)
+        status, ok, z, vl, al, iterations, solve_time_s = self._chain.solve(step)
         N = self._N
-        z = sol.z
         if z is not None:
-            nx, iu = 3 * (N + 1), self._layout.iu
+            nx, iu = self._nx, self._iu
             gap, v, a, jerk = z[0:nx:3], z[1:nx:3], z[2:nx:3], z[iu:iu + N]
         else:
             nanv = np.full(N + 1, np.nan)
             gap, v, a, jerk = nanv, nanv, nanv, np.full(N, np.nan)
-        vl, al = (sol.v_l, sol.a_l) if sol.v_l is not None else (step.vl, step.al)
+        if vl is None:
+            vl, al = step.vl, step.al
         return Plan.fast(
             t=step.tk, gap=gap, v=v, a=a, jerk=jerk, v_l=vl, a_l=al, h=step.hs, t0=step.t0,
-            t_rem=step.t_rem, mode="follow" if leader else "cruise", status=sol.status, ok=sol.ok,
-            iterations=sol.iterations, solve_time_s=sol.solve_time_s, headway_params=step.headway_params,
+            t_rem=step.t_rem, mode="follow" if leader else "cruise", status=status, ok=ok,
+            iterations=iterations, solve_time_s=solve_time_s, headway_params=step.headway_params,
         )
 
     # ------------------------------------------------------------------ step

@@ -31,6 +31,7 @@ __all__ = ["ParametricPath"]
 FloatArray = npt.NDArray[np.float64]
 
 _MAPS_KEPT = 4  # maps kept (one per active set seen), the most recent last
+_PARAMETRIC = SolveStatus.PARAMETRIC
 
 
 class ParametricPath:
@@ -72,23 +73,30 @@ class ParametricPath:
         """The plan of a map of this step's key that certifies it, else None (sets ``step.param_key``)."""
         # Preconditions: the bounds the other paths would write are the ones already there,
         # and the prediction is linear in the data.
-        if not (step.leader and not step.fast_ok and step.vq == step.vq and step.bounds_key == (True, step.v_set)
-                and step.acc_plain and step.v_plain and self._a_min <= step.a0 <= self._a_max
-                and step.speed_floor() is None):
+        a0, vq = step.a0, step.vq
+        if not (step.leader and step.acc_plain and step.v_plain and not step.fast_ok and vq == vq
+                and self._a_min <= a0 <= self._a_max and step.bounds_key == (True, step.v_set)):
+            return None
+        if a0 < 0.0 and step.speed_floor() is not None:  # (no floor without a deceleration)
             return None
         v_l = max(step.v_l, 0.0)
-        reg = parametric.regime(v_l, step.a_l, step.t_end, self._t_accel)
+        a_l = step.a_l
+        reg = parametric.regime(v_l, a_l, step.t_end, self._t_accel)
         if reg is None:
             return None
-        key = step.param_key = (step.T_h, step.n_track, step.vq, reg, step.v_set)
-        Px = step.P_cache.get(key[:3])
+        T_h, n_track = step.T_h, step.n_track
+        key = step.param_key = (T_h, n_track, vq, reg, step.v_set)
+        maps = self.maps
+        if not maps:
+            return None
+        Px = step.P_cache.get((T_h, n_track, vq))
         t1 = time.perf_counter()
         th: FloatArray | None = None
-        for pm in reversed(self.maps):
-            if pm.key != key or pm.Px is not Px:
+        for pm in reversed(maps):
+            if pm.Px is not Px or pm.key != key:
                 continue
             if th is None:
-                th, th_norm = parametric.theta(step.gap0, step.v0, step.a0, v_l, step.a_l)
+                th, th_norm = parametric.theta(step.gap0, step.v0, a0, v_l, a_l)
             out = pm.evaluate(th, th_norm)
             if out is not None:
                 break
@@ -99,8 +107,8 @@ class ParametricPath:
         # The whole primal and the dual are only built if a later step needs a warm start.
         mem = self._memory
         mem.record_lazy(pm, out, th, step.t0, step.uniform)
-        mem.active, mem.stable = pm.active, (key[0], pm.Px)
-        return Solution(SolveStatus.PARAMETRIC, True, zs, vl, al, 0, time.perf_counter() - t1)
+        mem.active, mem.stable = pm.active, (T_h, pm.Px)
+        return Solution(_PARAMETRIC, True, zs, vl, al, 0, time.perf_counter() - t1)
 
     def learn(self, step: StepData) -> None:
         """After a banded solve of this step: build its map when the same system answered the last step too."""
