@@ -15,7 +15,7 @@ import numpy.typing as npt
 
 from mpc_acc.controllers.mpc_qp.layout import QpLayout, RowKind
 
-__all__ = ["BandedLayout", "SoftBandedLayout", "banded_layout", "kkt_positions"]
+__all__ = ["BandedLayout", "SoftBandedLayout", "banded_layout", "chain_positions", "kkt_positions"]
 
 IntArray = npt.NDArray[np.intp]
 
@@ -95,6 +95,22 @@ class SoftBandedLayout(BandedLayout):
     """Which fixing row (index into ``fix_rows``) each of those entries belongs to."""
     stat_col: IntArray
     """Their KKT column."""
+
+
+def chain_positions(layout: QpLayout, rows: IntArray) -> tuple[IntArray, IntArray]:
+    """Where the acceleration row of ``a_{k+1}`` and the jerk row of ``u_k`` sit in ``rows``, ``k = 0..N-1``.
+
+    For :func:`~mpc_acc.controllers.mpc_qp.kernels.untangle`, on an active set indexed
+    like ``rows`` (the bound rows, or the soft layout's candidate rows); both blocks must
+    be among them.
+    """
+    acc, jerk = layout.blocks["accel"], layout.blocks["jerk"]
+    pos = np.full(layout.m, -1, dtype=np.intp)
+    pos[rows] = np.arange(rows.size)
+    acc_pos, jerk_pos = pos[acc.start:acc.stop], pos[jerk.start:jerk.stop]
+    if acc.size != layout.N or jerk.size != layout.N or (acc_pos < 0).any() or (jerk_pos < 0).any():
+        raise AssertionError("the acceleration and jerk rows must be one per stage and among the rows")
+    return np.ascontiguousarray(acc_pos), np.ascontiguousarray(jerk_pos)
 
 
 def kkt_positions(seq: list[tuple[bool, int]], n: int, m: int) -> tuple[int, IntArray, IntArray]:

@@ -39,7 +39,7 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["AVAILABLE", "REASONS", "candidates", "kernels", "soft_search", "solve_kernel"]
+__all__ = ["AVAILABLE", "REASONS", "candidates", "kernels", "soft_search", "solve_kernel", "untangle"]
 
 REASONS = ("converged", "iteration cap", "stalled", "numerical")
 """The kernel's reason codes 0-3, in :class:`~mpc_acc.controllers.mpc_qp.ipm.IpmResult`'s words."""
@@ -464,19 +464,53 @@ def _wrong_signs(lam: Any, lower: Any, upper: Any, dual_tol: float, wrong: Any) 
     return found
 
 
-def _update(lower: Any, upper: Any, wrong: Any, rows: Any, below: Any, above: Any, row_tol: float) -> bool:
-    # The primal-dual active-set update: violated rows enter, wrong-signed ones leave; returns
-    # whether the set changed.
-    changed = False
+def untangle(lower: Any, upper: Any, acc_pos: Any, jerk_pos: Any) -> bool:
+    """Drop the jerk rows that an active set makes dependent (in place); returns whether it dropped one.
+
+    ``a_{k+1} = a_k + h_k u_k``: a set that fixes ``a_k`` (``a_0`` always: the initial
+    state; a later one by its acceleration row, or by ``a_{k-1}`` and ``u_{k-1}``), the
+    jerk ``u_k`` and the acceleration row of ``a_{k+1}`` holds one equation too many. Its
+    KKT system is singular, and the factorisation returns a point that violates the
+    active rows themselves, which no update then changes: measured on us06 at
+    dt = 0.05, 76 of the banded path's 226 give-ups. The jerk row goes (the acceleration
+    row was the one violated, by a jerk held too long); the certificate still decides
+    whether the next candidate is the optimum. (When the factorisation finds the system
+    exactly singular, the banded path untangles the set and tries again.) ``acc_pos[k]``,
+    ``jerk_pos[k]``: the positions of ``a_{k+1}``'s and ``u_k``'s rows in ``lower``/``upper``.
+    Acceleration and jerk rows left are independent: between two fixed accelerations at
+    least one jerk is free.
+    """
+    dropped = False
+    fixed = True  # a_k is fixed by the set (a_0: the initial state)
+    for k in range(jerk_pos.size):
+        a = acc_pos[k]
+        j = jerk_pos[k]
+        acc = lower[a] or upper[a]
+        jk = lower[j] or upper[j]
+        if acc and fixed and jk:
+            lower[j] = False
+            upper[j] = False
+            jk = False
+            dropped = True
+        fixed = acc or (fixed and jk)
+    return dropped
+
+
+def _update(lower: Any, upper: Any, wrong: Any, rows: Any, below: Any, above: Any, row_tol: float,
+            acc_pos: Any, jerk_pos: Any) -> bool:
+    # The primal-dual active-set update: violated rows enter, wrong-signed ones leave, then the
+    # dependent jerk rows go (untangle); returns whether the set changed.
+    old_l = lower.copy()
+    old_u = upper.copy()
     for i in range(lower.size):
         r = rows[i]
-        nl = (lower[i] and not wrong[i]) or below[r] > row_tol
-        nu = (upper[i] and not wrong[i]) or above[r] > row_tol
-        if nl != lower[i] or nu != upper[i]:
-            changed = True
-        lower[i] = nl
-        upper[i] = nu
-    return changed
+        lower[i] = (lower[i] and not wrong[i]) or below[r] > row_tol
+        upper[i] = (upper[i] and not wrong[i]) or above[r] > row_tol
+    untangle(lower, upper, acc_pos, jerk_pos)
+    for i in range(lower.size):
+        if lower[i] != old_l[i] or upper[i] != old_u[i]:
+            return True
+    return False
 
 
 def _guess(guesses: Any, gi: int, lower: Any, upper: Any) -> None:
@@ -490,7 +524,7 @@ def _candidates(M: int, kl: int, ku: int, ld: int, base: Any, fx_flat: Any, fx_o
                 A_ptr: Any, A_idx: Any, A_val: Any, br: Any, soft_start: int, lb: Any, ub: Any,
                 lower: Any, upper: Any, tries: int, row_tol: float, dual_tol: float,
                 x: Any, lam: Any, sol: Any, below: Any, above: Any, wrong: Any, ab: Any, piv: Any,
-                reuse: bool, factored: Any) -> Any:
+                reuse: bool, factored: Any, acc_pos: Any, jerk_pos: Any) -> Any:
     # The banded path's candidate loop in the fixing form (BandedPath.try_solve): factorise the
     # system of the active set (lower | upper), solve it, check every row and the multipliers'
     # signs, update the set. Returns (code, tried, valid): code 0 accepted (x, lam, sol hold it),
@@ -515,6 +549,8 @@ def _candidates(M: int, kl: int, ku: int, ld: int, base: Any, fx_flat: Any, fx_o
                 if on:
                     ab[fx_diag[e]] = 1.0
             if not _band_lu(ab, M, kl, ku, ld, piv):
+                if untangle(lower, upper, acc_pos, jerk_pos):
+                    continue  # a dependent set: again without its redundant jerk rows
                 return 2, tried, False
         sol[:] = 0.0
         for i in range(eq_pos.size):
@@ -543,7 +579,7 @@ def _candidates(M: int, kl: int, ku: int, ld: int, base: Any, fx_flat: Any, fx_o
         for r in range(soft_start, m):
             if not (below[r] <= row_tol and above[r] <= row_tol):
                 return 1, tried, True
-        if not _update(lower, upper, wrong, br, below, above, row_tol):
+        if not _update(lower, upper, wrong, br, below, above, row_tol, acc_pos, jerk_pos):
             return 2, tried, True
     return 2, tried, True
 
@@ -554,7 +590,7 @@ def _soft_search(M: int, kl: int, ku: int, ld: int, base: Any, cons_flat: Any, c
                  eq_pos: Any, eq_rows: Any, q: Any, q_fix: Any, A_ptr: Any, A_idx: Any, A_val: Any, cand: Any,
                  lb: Any, ub: Any, lb_c: Any, ub_c: Any, soft_idx: Any, slack_of_soft: Any, guesses: Any,
                  budget: int, reg: float, conflict: float, row_tol: float, dual_tol: float,
-                 lower: Any, upper: Any, x: Any, lam: Any, sol: Any) -> Any:
+                 lower: Any, upper: Any, x: Any, lam: Any, sol: Any, acc_pos: Any, jerk_pos: Any) -> Any:
     # The soft banded path's search (BandedSoftPath._search): the guesses in order, then
     # primal-dual updates, within ``budget`` candidates, each one factorisation of the
     # regularised system of its active set. Returns (code, factorisations): 0 accepted (lower,
@@ -658,7 +694,7 @@ def _soft_search(M: int, kl: int, ku: int, ld: int, base: Any, cons_flat: Any, c
             _guess(guesses, gi, lower, upper)
             gi += 1
             continue
-        if not _update(lower, upper, wrong, cand, below, above, row_tol):
+        if not _update(lower, upper, wrong, cand, below, above, row_tol, acc_pos, jerk_pos):
             break
     return 2, made
 
@@ -676,7 +712,7 @@ def kernels() -> SimpleNamespace:
         # Each function calls the others through this module's globals: rebind them compiled.
         g = globals()
         for name in ("_csr_mul", "_band_lu", "_band_solve", "_ric_factor", "_ric_solve", "_ratio", "_max_abs",
-                     "_residuals", "_solve", "_rows", "_wrong_signs", "_update", "_guess", "_candidates",
+                     "_residuals", "_solve", "_rows", "_wrong_signs", "untangle", "_update", "_guess", "_candidates",
                      "_soft_search"):
             g[name] = jit(g[name])
         _KERNELS = SimpleNamespace(band_lu=g["_band_lu"], band_solve=g["_band_solve"], ric_factor=g["_ric_factor"],

@@ -95,3 +95,115 @@ def test_compiled_candidates_are_the_numpy_ones(case):
     run_a, run_b = _run(case, True, compiled=True), _run(case, True, compiled=False)
     assert run_a[1].paths["banded"].compiled and not run_b[1].paths["banded"].compiled
     _same_loop(case, run_a, run_b)
+
+
+# ---------------------------------------------------------------- dependent active sets
+
+def _accel_jerk_rank(lower, upper, acc_pos, jerk_pos, h):
+    """(rank, count) of the active acceleration and jerk rows as functionals of the jerks u.
+
+    The oracle of :func:`kernels.untangle`: ``a_{k+1} = a_0 + sum_{j <= k} h_j u_j`` (a_0 is
+    the fixed initial state), so the acceleration row of ``a_{k+1}`` is the prefix
+    ``(h_0, ..., h_k, 0, ...)`` and the jerk row of ``u_k`` the unit vector ``e_k``.
+    """
+    N = jerk_pos.size
+    rows = []
+    for k in range(N):
+        if lower[acc_pos[k]] or upper[acc_pos[k]]:
+            rows.append(np.where(np.arange(N) <= k, h, 0.0))
+        if lower[jerk_pos[k]] or upper[jerk_pos[k]]:
+            rows.append(np.eye(N)[k])
+    if not rows:
+        return 0, 0
+    return int(np.linalg.matrix_rank(np.array(rows))), len(rows)
+
+
+@pytest.mark.parametrize("compiled", [False, True])
+def test_untangle_leaves_independent_rows_and_drops_only_jerk_rows(compiled):
+    from mpc_acc.controllers.mpc_qp import kernels
+    from mpc_acc.controllers.mpc_qp.banded_layout import chain_positions
+    from mpc_acc.controllers.mpc_qp.layout import QpLayout
+
+    if compiled:
+        pytest.importorskip("numba")
+        untangle = kernels.kernels() and kernels.untangle  # the jitted function
+    else:
+        untangle = getattr(kernels.untangle, "py_func", kernels.untangle)
+    N = 8
+    L = QpLayout(N, 1.2)
+    acc_pos, jerk_pos = chain_positions(L, L.bound_rows)
+    h = np.linspace(0.1, 0.8, N)
+    rng = np.random.default_rng(3)
+    dropped_any = False
+    for _ in range(400):
+        lower = rng.random(L.bound_rows.size) < 0.35
+        upper = (rng.random(L.bound_rows.size) < 0.2) & ~lower
+        lo, up = lower.copy(), upper.copy()
+        untangle(lo, up, acc_pos, jerk_pos)
+        rank, count = _accel_jerk_rank(lo, up, acc_pos, jerk_pos, h)
+        assert rank == count  # what is left is independent
+        changed = (lo != lower) | (up != upper)
+        assert np.all(np.isin(np.flatnonzero(changed), jerk_pos))  # only jerk rows go
+        assert not np.any(lo & ~lower) and not np.any(up & ~upper)  # nothing enters
+        r0, c0 = _accel_jerk_rank(lower, upper, acc_pos, jerk_pos, h)
+        if r0 == c0:
+            assert not changed.any()  # an independent set is left alone
+        else:
+            dropped_any = True
+            assert rank == r0  # the rows dropped were the redundant ones: the span is the same
+    assert dropped_any
+
+
+def _accel_bound_step():
+    """A controller stopped right after a banded answer with consecutive acceleration rows at a bound.
+
+    Stepped by hand (the step's QP is the controller's ``data``, rebuilt every step): a
+    follower at 10 m/s, 100 m behind a leader at 20 m/s, closing in at the acceleration limit.
+    """
+    from mpc_acc.controllers.base import ControllerConfig, Observation
+    from mpc_acc.limits import PROFILES
+
+    ctrl = MpcQpController(ControllerConfig(limits=PROFILES["jis-d0801"], detection_range=150.0, horizon=50,
+                                            options={"step_budget": 0.0}))
+    acc_pos, _ = ctrl.paths["banded"]._chain
+    x, v, a, xl, vl, al = 0.0, 10.0, 0.0, 100.0, 20.0, 0.0
+    dt = 0.1
+    ctrl.reset(Observation(0.0, v, a, xl - x, vl, al))
+    for i in range(60):
+        cmd = ctrl.step(Observation(dt * i, v, a, xl - x, vl, al if vl > 0.0 else 0.0))
+        if ctrl.last_plan.status == "solved (banded KKT)":
+            lower, upper = ctrl.active_bounds
+            act = (lower | upper)[acc_pos]
+            if np.any(act[:-1] & act[1:]):
+                return ctrl, (ctrl.data, lower.copy(), upper.copy(), ctrl._memory.primal.copy())
+        vn = v + a * dt + 0.5 * cmd.jerk * dt * dt
+        x, v, a = (x, 0.0, 0.0) if vn < 0.0 else (x + v * dt + 0.5 * a * dt * dt + cmd.jerk * dt**3 / 6.0, vn,
+                                                  a + cmd.jerk * dt)
+        xl, vl = (xl + vl * dt + 0.5 * al * dt * dt, vl + al * dt) if vl + al * dt > 0.0 else (xl, 0.0)
+    raise AssertionError("no banded answer with consecutive acceleration rows active")  # pragma: no cover
+
+
+@pytest.mark.parametrize("compiled", [False, True])
+def test_a_dependent_guess_is_untangled_to_the_optimum(compiled):
+    # The optimal active set of a banded answer with a_k and a_{k+1} at their bound, plus the
+    # jerk rows between them: a singular system, whose solve violates the active rows; the
+    # plain update adds nothing and the path gave up. Untangled, the next candidate is the
+    # optimum (the same plan as the banded answer, and the KKT conditions hold).
+    from mpc_acc.controllers.mpc_qp.paths.banded import BandedPath
+    from mpc_acc.controllers.mpc_qp.warm import SolutionMemory
+
+    ctrl, (step, lower, upper, z_opt) = _accel_bound_step()
+    acc_pos, jerk_pos = ctrl.paths["banded"]._chain
+    act = (lower | upper)[acc_pos]
+    lo, up = lower.copy(), upper.copy()
+    for k in np.flatnonzero(act[1:] & act[:-1]) + 1:  # a_k and a_{k+1} at a bound: u_k is fixed by them
+        (lo if lower[acc_pos[k]] else up)[jerk_pos[k]] = True
+    assert ((lo != lower) | (up != upper)).any()
+    mem = SolutionMemory(ctrl.layout)
+    mem.active = (lo, up)
+    path = BandedPath(step, mem, 2, compiled=compiled)
+    sol = path.try_solve(step)
+    assert sol is not None and path.tried == 2
+    np.testing.assert_allclose(sol.z[:ctrl.layout.isg], z_opt[:ctrl.layout.isg], rtol=0, atol=1e-8)
+    primal, stat, sign = kkt_violation(step, sol.z, mem.dual)
+    assert primal <= 1e-7 and stat <= 1e-8 and sign <= 1e-9

@@ -187,20 +187,28 @@ def test_no_soft_answer_has_a_wrong_signed_multiplier(case):
     assert worst[0] <= 1e-7 and worst[1] <= 1e-8 and worst[2] <= 1e-9, worst
 
 
-def _live_soft_step():
-    """A controller whose last step (its ``data``) the soft path answered, with that step's active set."""
+def _live_soft_steps():
+    """The controller each time its last step (its ``data``) was one the soft path answered (after 0.5 s)."""
     x, v, a, xl, vl, al = CASES["brake4"]
     # OSQP as the last resort: the run these tests were built on (the interior point's answers
     # differ within its tolerance, and so does the state at which the soft path answers).
     ctrl = MpcQpController(_cfg(solver="osqp"))
     ctrl.reset(Observation(0.0, v, a, xl - x, vl, al))
+    found = False
     for i in range(60):
         cmd = ctrl.step(Observation(0.1 * i, v, a, xl - x, vl, al))
         if ctrl.last_plan.status == SOFT and i > 5:
-            return ctrl
+            found = True
+            yield ctrl
         x, v, a = _advance(x, v, a, cmd.jerk, 0.1)
         xl, vl, _ = _advance(xl, vl, al, 0.0, 0.1)
-    raise AssertionError("the soft path never answered")  # pragma: no cover
+    if not found:
+        raise AssertionError("the soft path never answered")  # pragma: no cover
+
+
+def _live_soft_step():
+    """A controller whose last step (its ``data``) the soft path answered, with that step's active set."""
+    return next(_live_soft_steps())
 
 
 def _fresh_path(ctrl, max_updates: int, guess):
@@ -249,33 +257,35 @@ def test_a_wrong_signed_multiplier_is_refused(monkeypatch):
     # candidate meets every row of the QP: only the multiplier signs tell it is not the
     # optimum. The path must refuse it (no updates; compiled, the default, or in numpy); with
     # the sign check switched off it would answer a plan that violates the KKT sign conditions.
-    ctrl = _live_soft_step()
-    step = ctrl.data
-    lower, upper = _optimal_set(ctrl)
-    cand = ctrl.paths["banded_soft"].layout.cand_rows
-    lb, ub = step.lbd[cand], step.ubd[cand]
+    # The first soft-path step that has such a candidate (which step that is depends on the
+    # run's path history to rounding).
     checked = banded_soft.wrong_signs
-    for i in np.flatnonzero(~(lower | upper)):
-        for side, bound in (("lower", lb[i]), ("upper", ub[i])):
-            if not math.isfinite(bound):
-                continue
-            lo, up = lower.copy(), upper.copy()
-            (lo if side == "lower" else up)[i] = True
-            monkeypatch.setattr(banded_soft, "wrong_signs", lambda lam, lo_, up_: np.zeros(lam.size, dtype=bool))
-            unguarded, umem = _fresh_path(ctrl, 0, (lo, up))
-            unguarded.compiled = False  # the numpy search, whose sign check is switched off
-            sol = unguarded.try_solve(step)
-            monkeypatch.setattr(banded_soft, "wrong_signs", checked)
-            if sol is None:
-                continue  # a violated row refuses this one, not its sign
-            _, _, sign = kkt_violation(step, sol.z, umem.dual)
-            if sign <= 1e-9:
-                continue  # the extra row is optimal too (a zero multiplier)
-            for compiled in (True, False):
-                guarded, gmem = _fresh_path(ctrl, 0, (lo, up))
-                guarded.compiled = compiled and guarded.compiled
-                assert guarded.try_solve(step) is None and gmem.soft_active is None
-            return
+    for ctrl in _live_soft_steps():
+        step = ctrl.data
+        lower, upper = _optimal_set(ctrl)
+        cand = ctrl.paths["banded_soft"].layout.cand_rows
+        lb, ub = step.lbd[cand], step.ubd[cand]
+        for i in np.flatnonzero(~(lower | upper)):
+            for side, bound in (("lower", lb[i]), ("upper", ub[i])):
+                if not math.isfinite(bound):
+                    continue
+                lo, up = lower.copy(), upper.copy()
+                (lo if side == "lower" else up)[i] = True
+                monkeypatch.setattr(banded_soft, "wrong_signs", lambda lam, lo_, up_: np.zeros(lam.size, dtype=bool))
+                unguarded, umem = _fresh_path(ctrl, 0, (lo, up))
+                unguarded.compiled = False  # the numpy search, whose sign check is switched off
+                sol = unguarded.try_solve(step)
+                monkeypatch.setattr(banded_soft, "wrong_signs", checked)
+                if sol is None:
+                    continue  # a violated row refuses this one, not its sign
+                _, _, sign = kkt_violation(step, sol.z, umem.dual)
+                if sign <= 1e-9:
+                    continue  # the extra row is optimal too (a zero multiplier)
+                for compiled in (True, False):
+                    guarded, gmem = _fresh_path(ctrl, 0, (lo, up))
+                    guarded.compiled = compiled and guarded.compiled
+                    assert guarded.try_solve(step) is None and gmem.soft_active is None
+                return
     raise AssertionError("no candidate refused for its multiplier sign alone")  # pragma: no cover
 
 
@@ -306,9 +316,12 @@ def test_factorisations_per_step_are_bounded():
 @pytest.mark.parametrize("scenario", ["stop_and_go", "leader_brake"])
 def test_runs_without_soft_answers_are_unchanged(scenario):
     # With the path off the runs are today's; where it never answers (stop_and_go) the
-    # run is bit-identical with it on, and on leader_brake it answers the steps OSQP did.
+    # run is bit-identical with it on, and behind a leader braking at 4 m/s^2 it answers
+    # steps that the last resort (the interior point) answers without it: the same run.
     # w_a = 1 (the default before issue 14): with 6 stop_and_go has time-gap rows and soft answers too.
-    sc = load_scenario(shipped_path(scenario), ["simulation.duration=30"])
+    # (At the default 3 m/s^2 the banded path, untangling dependent sets, answers them all.)
+    extra = ["leader.decel=4"] if scenario == "leader_brake" else []
+    sc = load_scenario(shipped_path(scenario), ["simulation.duration=30", *extra])
     runs = {}
     for on in (1, 0):
         cfg = replace(sc.config, options={**sc.config.options, "banded_soft": on, "w_a": 1.0})

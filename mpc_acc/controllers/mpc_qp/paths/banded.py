@@ -12,6 +12,10 @@ multipliers ``-slack_lin <= 0`` and zero ones elsewhere it then satisfies the KK
 conditions of the convex QP, i.e. it is its solution. Otherwise up to
 ``banded_iter`` primal-dual active-set updates follow (violated bounds enter,
 wrong-signed ones leave); a violated soft row leaves the step to the other paths.
+An update that fixes ``a_k``, ``u_k`` and ``a_{k+1}`` together (one equation too
+many: a singular system, whose solve violates the active rows themselves) drops
+the jerk rows that are redundant (:func:`~mpc_acc.controllers.mpc_qp.kernels.untangle`),
+and so does a factorisation that finds the system singular before giving up.
 
 An active bound fixes its variable (every bound row acts on one variable with
 coefficient 1): the variable's stationarity row of the system without bound rows
@@ -40,7 +44,7 @@ import scipy.sparse as sp
 from scipy.linalg.lapack import dgbtrf, dgbtrs
 
 from mpc_acc.controllers.mpc_qp import kernels
-from mpc_acc.controllers.mpc_qp.banded_layout import BandedLayout, banded_layout
+from mpc_acc.controllers.mpc_qp.banded_layout import BandedLayout, banded_layout, chain_positions
 from mpc_acc.controllers.mpc_qp.certificate import (
     DUAL_TOL,
     ROW_TOL,
@@ -140,6 +144,7 @@ class BandedPath:
         self._base_f: FloatArray = np.zeros(0)
         self._base_vals: FloatArray = np.zeros(0)
         self._soft_start = self._soft.start
+        self._chain = chain_positions(L, self.layouts[1].bound_rows)  # for kernels.untangle
         # The compiled kernel's LU buffers, and the (grid, P, set) whose factors they hold.
         self._k_ab: FloatArray = np.zeros(0)
         self._k_piv = np.empty(self.layouts[0].M, dtype=np.int64)
@@ -293,7 +298,7 @@ class BandedPath:
             self._base_vals, self._fx_diag_f, self._fx_pos, lay.eq_pos, lay.eq_rows, lay.var_pos, lay.variables,
             A.indptr, A.indices, A.data, self.layouts[1].bound_rows, self._soft_start, step.lbd, step.ubd,
             lower, upper, 1 + self._max_updates, ROW_TOL, DUAL_TOL, x, lam, sol, below, above, wrong,
-            self._k_ab, self._k_piv, reuse, self._k_factored)
+            self._k_ab, self._k_piv, reuse, self._k_factored, *self._chain)
         self._k_tag = (key, Px, self._k_factored.tobytes()) if valid else None
         return code, tried, (x, lam, sol, below, above), wrong
 
@@ -376,6 +381,9 @@ class BandedPath:
             else:
                 fac = self.factor(lay, key, Ax, Px, act if bounds else None)
             if fac is None:
+                lower, upper = lower.copy(), upper.copy()
+                if kernels.untangle(lower, upper, *self._chain):
+                    continue  # a dependent set: again without its redundant jerk rows
                 break
             rhs = np.zeros(lay.M)
             rhs[lay.eq_pos] = lb[lay.eq_rows]  # the variables' rhs -q is zero: q lives on the slacks
@@ -413,6 +421,7 @@ class BandedPath:
                 break
             new_lower = (lower & ~wrong) | (below[br] > tol)
             new_upper = (upper & ~wrong) | (above[br] > tol)
+            kernels.untangle(new_lower, new_upper, *self._chain)
             if np.array_equal(new_lower, lower) and np.array_equal(new_upper, upper):
                 break
             lower, upper = new_lower, new_upper

@@ -43,7 +43,7 @@ import numpy.typing as npt
 from scipy.linalg.lapack import dgbtrf, dgbtrs
 
 from mpc_acc.controllers.mpc_qp import kernels
-from mpc_acc.controllers.mpc_qp.banded_layout import banded_layout
+from mpc_acc.controllers.mpc_qp.banded_layout import banded_layout, chain_positions
 from mpc_acc.controllers.mpc_qp.certificate import (
     DUAL_TOL,
     ROW_TOL,
@@ -166,6 +166,7 @@ class BandedSoftPath:
         self.layout = lay = banded_layout(L, True, soft=True)
         self._n, self._m = L.n, L.m
         self._cand = lay.cand_rows
+        self._chain = chain_positions(step.layout, lay.cand_rows)  # for kernels.untangle
         self._nc = lay.cand_rows.size
         # The one-stage shift of the warm start on the candidate rows (contiguous, last in the QP).
         self._shift = L.perm_y[lay.cand_rows] - lay.cand_rows[0]
@@ -388,7 +389,7 @@ class BandedSoftPath:
             self._fix_diag_f, base.coef, lay.mult_idx, lay.fix_idx, lay.bound_pos, lay.fix_pos, lay.var_pos,
             lay.eq_pos, lay.eq_rows, q, q[lay.fix_var], A.indptr, A.indices, A.data, cand, lb, ub, lb[cand],
             ub[cand], self._soft_idx, self._slack_of_soft, gs, budget, REGULARISATION, CONFLICT, ROW_TOL,
-            DUAL_TOL, lower, upper, x, lam, sol)
+            DUAL_TOL, lower, upper, x, lam, sol, *self._chain)
         self.factorisations += made
         return code, lower, upper, x, lam, sol
 
@@ -468,6 +469,7 @@ class BandedSoftPath:
                 continue
             new_lower = (lower & ~wrong) | (below[cand] > tol)
             new_upper = (upper & ~wrong) | (above[cand] > tol)
+            kernels.untangle(new_lower, new_upper, *self._chain)
             if np.array_equal(new_lower, lower) and np.array_equal(new_upper, upper):
                 break
             lower, upper = new_lower, new_upper
