@@ -239,11 +239,14 @@ def _ric_solve(N: int, Hx: Any, F: Any, G: Any, P: Any, Kv: Any, FtPG: Any, rt: 
 
 
 def _ratio(v: Any, dv: Any, cap: float) -> float:
+    # The fraction-to-boundary step of positive v along dv: only a falling entry can bind, so
+    # only those are divided (the same minimum: dv >= 0 gives a quotient >= 0 >= r).
     r = 0.0
     for i in range(v.size):
-        q = dv[i] / v[i]
-        if q < r:
-            r = q
+        if dv[i] < 0.0:
+            q = dv[i] / v[i]
+            if q < r:
+                r = q
     if r >= 0.0:
         return cap
     return min(cap, -1.0 / r)
@@ -528,14 +531,19 @@ def _candidates(M: int, kl: int, ku: int, ld: int, base: Any, fx_flat: Any, fx_o
     # The banded path's candidate loop in the fixing form (BandedPath.try_solve): factorise the
     # system of the active set (lower | upper), solve it, check every row and the multipliers'
     # signs, update the set. Returns (code, tried, valid): code 0 accepted (x, lam, sol hold it),
-    # 1 a soft or slack row violated (below, above, wrong hold that candidate), 2 given up;
+    # 1 a soft or slack row violated (below, above, wrong hold that candidate), 2 given up,
+    # 3 given up on a cycle;
     # valid: ab and piv hold the LU of the set in ``factored``. With ``reuse`` they hold that
-    # of the first candidate's set already (the last call's).
+    # of the first candidate's set already (the last call's). An update back to a set tried
+    # before is a cycle (the updates are deterministic): given up at once.
     m = lb.size
     nb = br.size
     ax = np.empty(m)
+    visited = np.empty((max(tries, 1), nb), dtype=np.int8)
     tried = 0
     while tried < tries:
+        for e in range(nb):
+            visited[tried, e] = (1 if lower[e] else 0) + (2 if upper[e] else 0)
         tried += 1
         if not (reuse and tried == 1):
             ab[:] = base
@@ -581,6 +589,14 @@ def _candidates(M: int, kl: int, ku: int, ld: int, base: Any, fx_flat: Any, fx_o
                 return 1, tried, True
         if not _update(lower, upper, wrong, br, below, above, row_tol, acc_pos, jerk_pos):
             return 2, tried, True
+        for k in range(tried):
+            same = True
+            for e in range(nb):
+                if visited[k, e] != (1 if lower[e] else 0) + (2 if upper[e] else 0):
+                    same = False
+                    break
+            if same:
+                return 3, tried, True
     return 2, tried, True
 
 
@@ -735,7 +751,8 @@ def candidates(*args: Any) -> tuple[int, int, bool]:
     """Run the banded path's compiled candidate loop (its output arrays are filled in place).
 
     Returns ``(code, tried, valid)``: code 0 a candidate was accepted, 1 a soft or slack
-    row was violated, 2 given up; valid: the LU buffers hold the factors of the set in
+    row was violated, 2 given up, 3 given up because an update returned to a set tried
+    before (a cycle); valid: the LU buffers hold the factors of the set in
     ``factored``. The arguments are those of the private ``_candidates``, assembled by
     :class:`~mpc_acc.controllers.mpc_qp.paths.banded.BandedPath`.
     """

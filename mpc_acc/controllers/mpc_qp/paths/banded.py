@@ -107,6 +107,9 @@ class BandedPath:
         The systems without and with the bound rows.
     tried : int
         Candidates solved on the last step.
+    cycles : int
+        Steps given up because an update returned to a set tried before on that step
+        (the updates are deterministic: they would cycle).
     fixing : bool
         Whether candidates are solved in the fixing form.
     compiled : bool
@@ -137,6 +140,7 @@ class BandedPath:
         self.left: tuple[BoolArray, BoolArray, FloatArray, FloatArray] | None = None
         self.tried = 0
         self.hits = 0
+        self.cycles = 0
         self.fixing = fixing and self._fixing_maps(L)
         self.compiled = bool(compiled and self.fixing and kernels.AVAILABLE)
         self._base_key: tuple[float, FloatArray] | None = None
@@ -321,6 +325,8 @@ class BandedPath:
             y[lay.rows] = sol[lay.row_pos]
             y[self.layouts[1].bound_rows] = lam
             return self._accept(step, x, y, lower, upper, t0)
+        if code == 3:
+            self.cycles += 1
         if code == 1:
             self.left = (lower & ~wrong, upper & ~wrong, below, above)
         self._memory.active = None
@@ -370,8 +376,10 @@ class BandedPath:
             return self._compiled(step, lower.copy(), upper.copy(), t0)
         tol = ROW_TOL
         matvec = step.matvec_A
+        visited: set[bytes] = set()
         for tried in range(1, 2 + self._max_updates):
             self.tried = tried
+            visited.add(lower.tobytes() + upper.tobytes())
             act = lower | upper
             bounds = bool(act.any())
             fixing = bounds and self.fixing
@@ -422,7 +430,10 @@ class BandedPath:
             new_lower = (lower & ~wrong) | (below[br] > tol)
             new_upper = (upper & ~wrong) | (above[br] > tol)
             kernels.untangle(new_lower, new_upper, *self._chain)
-            if np.array_equal(new_lower, lower) and np.array_equal(new_upper, upper):
+            new = new_lower.tobytes() + new_upper.tobytes()
+            if new in visited:  # no change, or back to a set tried before (a cycle)
+                if new != lower.tobytes() + upper.tobytes():
+                    self.cycles += 1
                 break
             lower, upper = new_lower, new_upper
         mem.active = None
