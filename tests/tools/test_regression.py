@@ -16,10 +16,10 @@ by at most 1.6e-13, every count equal; its candidates compiled (numba's band LU 
 solve instead of LAPACK's) moved 16 runs by at most 2.3e-14, and the soft banded
 path's search compiled 6 runs by at most 5.8e-13, and the parametric maps built on
 the fixing form's factors udds/mpc-qp by 2.7e-16, every count equal; the banded
-paths' untangling of dependent active sets (issue 12) moved 4 mpc-qp runs of
-leader_brake by at most 4.9e-9 (steps the interior point or the soft path answered
-to its tolerance now answered exactly by the banded paths: decel5 23 -> 5
-interior-point steps, the default run 4 -> 3). Regenerate it
+paths' untangling of dependent active sets (issue 12) moved 3 mpc-qp runs of
+leader_brake by at most 4.9e-9 (steps the interior point or OSQP answered to its
+tolerance now answered exactly by the banded paths: decel5 23 -> 4 interior-point
+steps, the default run 4 -> 3). Regenerate it
 only for
 an intended change of behaviour, and say why in the commit::
 

@@ -477,9 +477,11 @@ def untangle(lower: Any, upper: Any, acc_pos: Any, jerk_pos: Any) -> bool:
     active rows themselves, which no update then changes: measured on us06 at
     dt = 0.05, 76 of the banded path's 226 give-ups. The jerk row goes (the acceleration
     row was the one violated, by a jerk held too long); the certificate still decides
-    whether the next candidate is the optimum. (When the factorisation finds the system
-    exactly singular, the banded path untangles the set and tries again.) ``acc_pos[k]``,
-    ``jerk_pos[k]``: the positions of ``a_{k+1}``'s and ``u_k``'s rows in ``lower``/``upper``.
+    whether the next candidate is the optimum. (A set that the factorisation finds exactly
+    singular still ends the step: untangling and trying again there measured more candidates
+    and more interior-point steps behind leaders braking at 8-10 m/s^2, and no fewer
+    elsewhere.) ``acc_pos[k]``, ``jerk_pos[k]``: the positions of ``a_{k+1}``'s and ``u_k``'s
+    rows in ``lower``/``upper``.
     Acceleration and jerk rows left are independent: between two fixed accelerations at
     least one jerk is free.
     """
@@ -557,8 +559,6 @@ def _candidates(M: int, kl: int, ku: int, ld: int, base: Any, fx_flat: Any, fx_o
                 if on:
                     ab[fx_diag[e]] = 1.0
             if not _band_lu(ab, M, kl, ku, ld, piv):
-                if untangle(lower, upper, acc_pos, jerk_pos):
-                    continue  # a dependent set: again without its redundant jerk rows
                 return 2, tried, False
         sol[:] = 0.0
         for i in range(eq_pos.size):

@@ -154,59 +154,60 @@ def test_untangle_leaves_independent_rows_and_drops_only_jerk_rows(compiled):
     assert dropped_any
 
 
-def _accel_bound_step():
-    """A controller stopped right after a banded answer with consecutive acceleration rows at a bound.
+def test_a_dependent_update_is_untangled_to_the_optimum(monkeypatch):
+    # us06 at dt = 0.05, t = 10 s (measured: 28 of the first 120 s's banded answers come
+    # after an untangled update): two controllers in the same state, one with kernels.untangle
+    # switched off. Its update fixes a_k, u_k and a_{k+1}; the candidate of that singular set
+    # violates its own active rows, the update changes nothing and the banded path gives the
+    # step up. Untangled, the next candidate is the optimum: the banded path answers, the KKT
+    # conditions hold, and the plan is the one the other paths find without it.
+    from mpc_acc.controllers.base import Observation
+    from mpc_acc.controllers.mpc_qp import kernels
 
-    Stepped by hand (the step's QP is the controller's ``data``, rebuilt every step): a
-    follower at 10 m/s, 100 m behind a leader at 20 m/s, closing in at the acceleration limit.
-    """
-    from mpc_acc.controllers.base import ControllerConfig, Observation
-    from mpc_acc.limits import PROFILES
+    sc = load_scenario(shipped_path("us06"), ["simulation.duration=10.05", "simulation.dt=0.05",
+                                              "controller.options.step_budget=0"])
 
-    ctrl = MpcQpController(ControllerConfig(limits=PROFILES["jis-d0801"], detection_range=150.0, horizon=50,
-                                            options={"step_budget": 0.0}))
-    acc_pos, _ = ctrl.paths["banded"]._chain
-    x, v, a, xl, vl, al = 0.0, 10.0, 0.0, 100.0, 20.0, 0.0
-    dt = 0.1
-    ctrl.reset(Observation(0.0, v, a, xl - x, vl, al))
-    for i in range(60):
-        cmd = ctrl.step(Observation(dt * i, v, a, xl - x, vl, al if vl > 0.0 else 0.0))
-        if ctrl.last_plan.status == "solved (banded KKT)":
-            lower, upper = ctrl.active_bounds
-            act = (lower | upper)[acc_pos]
-            if np.any(act[:-1] & act[1:]):
-                return ctrl, (ctrl.data, lower.copy(), upper.copy(), ctrl._memory.primal.copy())
-        vn = v + a * dt + 0.5 * cmd.jerk * dt * dt
-        x, v, a = (x, 0.0, 0.0) if vn < 0.0 else (x + v * dt + 0.5 * a * dt * dt + cmd.jerk * dt**3 / 6.0, vn,
-                                                  a + cmd.jerk * dt)
-        xl, vl = (xl + vl * dt + 0.5 * al * dt * dt, vl + al * dt) if vl + al * dt > 0.0 else (xl, 0.0)
-    raise AssertionError("no banded answer with consecutive acceleration rows active")  # pragma: no cover
+    def build():
+        ctrl = MpcQpController(sc.config)
+        ctrl.paths["banded"].compiled = False  # the numpy loop, which calls kernels.untangle
+        return ctrl
 
+    seen: list[Observation] = []
+    rec = build()
+    step = rec.step
 
-@pytest.mark.parametrize("compiled", [False, True])
-def test_a_dependent_guess_is_untangled_to_the_optimum(compiled):
-    # The optimal active set of a banded answer with a_k and a_{k+1} at their bound, plus the
-    # jerk rows between them: a singular system, whose solve violates the active rows; the
-    # plain update adds nothing and the path gave up. Untangled, the next candidate is the
-    # optimum (the same plan as the banded answer, and the KKT conditions hold).
-    from mpc_acc.controllers.mpc_qp.paths.banded import BandedPath
-    from mpc_acc.controllers.mpc_qp.warm import SolutionMemory
+    def recording(obs):
+        seen.append(obs)
+        return step(obs)
 
-    ctrl, (step, lower, upper, z_opt) = _accel_bound_step()
-    acc_pos, jerk_pos = ctrl.paths["banded"]._chain
-    act = (lower | upper)[acc_pos]
-    lo, up = lower.copy(), upper.copy()
-    for k in np.flatnonzero(act[1:] & act[:-1]) + 1:  # a_k and a_{k+1} at a bound: u_k is fixed by them
-        (lo if lower[acc_pos[k]] else up)[jerk_pos[k]] = True
-    assert ((lo != lower) | (up != upper)).any()
-    mem = SolutionMemory(ctrl.layout)
-    mem.active = (lo, up)
-    path = BandedPath(step, mem, 2, compiled=compiled)
-    sol = path.try_solve(step)
-    assert sol is not None and path.tried == 2
-    np.testing.assert_allclose(sol.z[:ctrl.layout.isg], z_opt[:ctrl.layout.isg], rtol=0, atol=1e-8)
-    primal, stat, sign = kkt_violation(step, sol.z, mem.dual)
+    rec.step = recording
+    simulate(sc, rec)
+    target = 200  # t = 10.0 s
+    assert abs(seen[target].t - 10.0) < 1e-9
+    ctrls = [build(), build()]
+    for ctrl in ctrls:
+        ctrl.reset(seen[0])
+        for obs in seen[:target]:
+            ctrl.step(obs)
+    untangled, plain = ctrls
+    calls = []
+    real = kernels.untangle
+
+    def counting(*args):
+        dropped = real(*args)
+        calls.append(dropped)
+        return dropped
+
+    monkeypatch.setattr(kernels, "untangle", counting)
+    untangled.step(seen[target])
+    assert any(calls)
+    assert untangled.last_plan.status == "solved (banded KKT)"
+    primal, stat, sign = kkt_violation(untangled.data, untangled._memory.primal, untangled.last_dual)
     assert primal <= 1e-7 and stat <= 1e-8 and sign <= 1e-9
+    monkeypatch.setattr(kernels, "untangle", lambda *args: False)
+    plain.step(seen[target])
+    assert plain.last_plan.status != "solved (banded KKT)" and plain.last_plan.ok
+    np.testing.assert_allclose(plain.last_plan.jerk, untangled.last_plan.jerk, rtol=0, atol=1e-6)
 
 
 def test_a_cycle_of_updates_ends_the_step_in_both_loops():

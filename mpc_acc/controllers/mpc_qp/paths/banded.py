@@ -14,8 +14,7 @@ conditions of the convex QP, i.e. it is its solution. Otherwise up to
 wrong-signed ones leave); a violated soft row leaves the step to the other paths.
 An update that fixes ``a_k``, ``u_k`` and ``a_{k+1}`` together (one equation too
 many: a singular system, whose solve violates the active rows themselves) drops
-the jerk rows that are redundant (:func:`~mpc_acc.controllers.mpc_qp.kernels.untangle`),
-and so does a factorisation that finds the system singular before giving up.
+the jerk rows that are redundant (:func:`~mpc_acc.controllers.mpc_qp.kernels.untangle`).
 
 An active bound fixes its variable (every bound row acts on one variable with
 coefficient 1): the variable's stationarity row of the system without bound rows
@@ -389,9 +388,6 @@ class BandedPath:
             else:
                 fac = self.factor(lay, key, Ax, Px, act if bounds else None)
             if fac is None:
-                lower, upper = lower.copy(), upper.copy()
-                if kernels.untangle(lower, upper, *self._chain):
-                    continue  # a dependent set: again without its redundant jerk rows
                 break
             rhs = np.zeros(lay.M)
             rhs[lay.eq_pos] = lb[lay.eq_rows]  # the variables' rhs -q is zero: q lives on the slacks
