@@ -252,7 +252,7 @@ class _RiccatiMaps:
     def dynamics(self, Ax: FloatArray) -> tuple[FloatArray, FloatArray, bool]:
         """``(F, G, ok)`` of the step's A values (ok: every coefficient of ``x_{k+1}`` and ``x_0`` is 1)."""
         ext = np.append(Ax, 0.0)  # index -1: an entry that is not in A
-        return ext[self.F_src], ext[self.G_src], bool(np.all(Ax[self.one_src] == 1.0))
+        return ext[self.F_src], ext[self.G_src], bool((Ax[self.one_src] == 1.0).all())
 
 
 class BandedIpm:
@@ -383,8 +383,11 @@ class BandedIpm:
         self._P_key: FloatArray | None = None
         self._P_vals: tuple[FloatArray, FloatArray] = (np.zeros(nh), np.zeros(0))
         self._A_key: FloatArray | None = None
-        self._A_vals: tuple[FloatArray, FloatArray, FloatArray, tuple[FloatArray, FloatArray, bool]] = (
-            np.zeros(self.shape, order="F"), np.zeros(0), np.zeros(0), (np.zeros((N, 3, 3)), np.zeros((N, 3)), False))
+        self._A_vals: tuple[FloatArray, FloatArray, tuple[FloatArray, FloatArray, bool]] = (
+            np.zeros(0), np.zeros(0), (np.zeros((N, 3, 3)), np.zeros((N, 3)), False))
+        self._band_key: FloatArray | None = None
+        self._band = np.zeros(self.shape, order="F")
+        self._no_band = np.zeros(1)  # the compiled Riccati iterations' stand-in for the band storage
         self._ab = np.zeros(self.shape, order="F")
         self._abf = self._ab.reshape(-1, order="F")  # a view (column-major)
         self._ric = _RiccatiMaps(L, self.pairs, self._E, self._E_src)
@@ -402,17 +405,28 @@ class BandedIpm:
             self._P_key = Px
         return self._P_vals
 
-    def _a_values(self, Ax: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray,
-                                                 tuple[FloatArray, FloatArray, bool]]:
-        """(band storage of E's entries, values of E, of E', the stages' dynamics); cached by identity."""
+    def _a_values(self, Ax: FloatArray) -> tuple[FloatArray, FloatArray, tuple[FloatArray, FloatArray, bool]]:
+        """(values of E, of E', the stages' dynamics); cached by identity."""
         if self._A_key is not Ax:
+            self._A_vals = (Ax[self._E_src], Ax[self._Et_src], self._ric.dynamics(Ax))
+            self._A_key = Ax
+            self._band_key = None
+        return self._A_vals
+
+    def _band_base(self, Ax: FloatArray) -> FloatArray:
+        """The band storage of E's entries (column-major, flat), for the band LU only; cached by identity.
+
+        The Riccati recursion does not read it: built only when the band LU runs (the
+        numpy loop, ``riccati=False``, or a solve the recursion hands over).
+        """
+        if self._band_key is not Ax:
             ab0 = np.zeros(self.shape, order="F")
             vals = Ax[self._eq_src]
             f = ab0.reshape(-1, order="F")
             f[self._flat_e] = np.concatenate([vals, vals])
-            self._A_vals = (ab0, Ax[self._E_src], Ax[self._Et_src], self._ric.dynamics(Ax))
-            self._A_key = Ax
-        return self._A_vals
+            self._band = ab0
+            self._band_key = Ax
+        return self._band
 
     def sides(self, lb: FloatArray, ub: FloatArray) -> _Sides:
         """The one-sided constraints of the finite bounds (cached by their pattern)."""
@@ -475,7 +489,7 @@ class BandedIpm:
         eq = self.eq
         b = lb[eq]
         Hp, Pv = self._p_values(Px)
-        ab0, Ev, Etv, (Fd, Gd, dyn_ok) = self._a_values(Ax)
+        Ev, Etv, (Fd, Gd, dyn_ok) = self._a_values(Ax)
         Pf, E, Et = self._Pfull, self._E, self._Et
         meq = eq.size
         ab, abf, flat_h = self._ab, self._abf, self._flat_h
@@ -505,7 +519,8 @@ class BandedIpm:
 
             def run(ric: bool, cap: int) -> tuple[int, str, float, FloatArray]:
                 return kernels.solve_kernel(
-                    self.M, kl, ku, self.shape[0], ab0.reshape(-1, order="F"), flat_h, Hp, G.indptr, G.indices,
+                    self.M, kl, ku, self.shape[0], self._no_band if ric else self._band_base(Ax).reshape(-1, order="F"),
+                    flat_h, Hp, G.indptr, G.indices,
                     G.data, S.indptr, S.indices, S.data, St.indptr, St.indices, St.data, Pf.indptr, Pf.indices,
                     Pv, E.indptr, E.indices, Ev, Et.indptr, Et.indices, Etv, q, b, h, var_pos, eq_pos, x, y, z0,
                     floor, cap, stall, EPS_RES, EPS_MU, STALL_MU, STEP_TO_BOUNDARY,
@@ -528,6 +543,7 @@ class BandedIpm:
                 reason_k = "deadline"
             return self._result(sd, x, y, z_k, it_k, reason_k, res_k)
 
+        ab0 = self._band_base(Ax)
         # Slacks and multipliers in one buffer (and their steps in another): the ratio test
         # and the update are then one operation each. (The compiled kernel starts them itself.)
         tz = np.empty(2 * ns)
