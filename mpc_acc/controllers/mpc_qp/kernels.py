@@ -477,13 +477,14 @@ def untangle(lower: Any, upper: Any, acc_pos: Any, jerk_pos: Any) -> bool:
     active rows themselves, which no update then changes: measured on us06 at
     dt = 0.05, 76 of the banded path's 226 give-ups. The jerk row goes (the acceleration
     row was the one violated, by a jerk held too long); the certificate still decides
-    whether the next candidate is the optimum. (A set that the factorisation finds exactly
-    singular still ends the step: untangling and trying again there measured more candidates
-    and more interior-point steps behind leaders braking at 8-10 m/s^2, and no fewer
-    elsewhere.) ``acc_pos[k]``, ``jerk_pos[k]``: the positions of ``a_{k+1}``'s and ``u_k``'s
-    rows in ``lower``/``upper``.
-    Acceleration and jerk rows left are independent: between two fixed accelerations at
-    least one jerk is free.
+    whether the next candidate is the optimum. The acceleration and jerk rows left are
+    independent: between two fixed accelerations at least one jerk is free. (A set that
+    the factorisation finds exactly singular still ends the step: untangling and trying
+    again there measured more candidates and more interior-point steps behind leaders
+    braking at 8-10 m/s^2, and no fewer elsewhere.)
+
+    ``acc_pos[k]``, ``jerk_pos[k]``: the positions of ``a_{k+1}``'s and ``u_k``'s rows in
+    ``lower``/``upper``.
     """
     dropped = False
     fixed = True  # a_k is fixed by the set (a_0: the initial state)
