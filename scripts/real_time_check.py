@@ -1,7 +1,7 @@
 """The real-time runs of issue 12 in one or two source trees: step-time tails and closed-loop metrics.
 
     python scripts/real_time_check.py [--a OLD_TREE] [--b NEW_TREE] [--repeats 3] [--json OUT]
-                                      [--b-set KEY=VALUE ...]
+                                      [--b-set KEY=VALUE ...] [--replay K]
 
 Runs shielded mpc-qp (the defaults, N = 50) on every shipped closed-loop scenario,
 on us06 and wltc_3b at ``simulation.dt = 0.05`` and on leader_brake with
@@ -13,7 +13,12 @@ after it ("+idle": its work for later steps once the command is out, e.g.
 mpc-qp's parametric maps; a tree without it shows its max), the steps whose
 step plus idle went over the budget (20 % of dt), the
 deadline misses, and the closed-loop metrics (min gap, rms jerk, limit
-violations, collisions) with their A/B differences.
+violations, collisions) with their A/B differences. With ``--replay K`` each
+run's observations are also fed K times to fresh controllers in the same
+process, and the least time of each step over those replays gives a second
+median, p99 and max (the best over the repeats): the same work per step with
+most of a noisy machine's noise removed (6-10 us below the closed loop's
+medians, whose steps start with the plant's work in the caches).
 """
 
 from __future__ import annotations
@@ -27,16 +32,48 @@ import sys
 import numpy as np
 
 CHILD = r"""
-import json, sys
+import gc, json, sys, time
 import numpy as np
 from mpc_acc import load_scenario, simulate
 from mpc_acc.catalog import shipped_path
-name, extra = sys.argv[1], sys.argv[2:]
-res = simulate(load_scenario(shipped_path(name), ["controller.horizon=50", *extra]), "mpc-qp")
+from mpc_acc.controllers import make_controller
+name, replays, extra = sys.argv[1], int(sys.argv[2]), sys.argv[3:]
+sc = load_scenario(shipped_path(name), ["controller.horizon=50", *extra])
+ctrl = make_controller("mpc-qp", sc.config_for("mpc-qp"))
+seen = []
+step = ctrl.step
+ctrl.step = lambda obs: (seen.append(obs), step(obs))[1]
+res = simulate(sc, ctrl)
 st = np.asarray(res.step_time)
 s, m = res.solver, res.metrics
 lv = m["limit_violations"]
-print(json.dumps({
+replay = {}
+if replays > 0 and seen:
+    # The run's observations fed again to fresh controllers: the same work per step, so the
+    # least time of each step over the replays is its cost with most of the machine's noise gone.
+    T = np.full((replays, len(seen)), np.inf)
+    first = None
+    same = True
+    for r in range(replays):
+        c = make_controller("mpc-qp", sc.config_for("mpc-qp"))
+        c.reset(seen[0])
+        jerks = []
+        gc.disable()
+        try:
+            for i, obs in enumerate(seen):
+                t0 = time.perf_counter()
+                cmd = c.step(obs)
+                T[r, i] = time.perf_counter() - t0
+                c.idle()
+                jerks.append(cmd.jerk)
+        finally:
+            gc.enable()
+        first = jerks if first is None else first
+        same = same and jerks == first
+    least = T.min(axis=0)
+    replay = {"replay_median": float(np.median(least)), "replay_p99": float(np.percentile(least, 99)),
+              "replay_max": float(least.max()), "replay_same": bool(same)}
+print(json.dumps({**replay,
     "median": float(np.median(st)), "p99": float(np.percentile(st, 99)), "max": float(st.max()),
     "max_period": float(s.get("max_period_s", st.max())),
     "over_budget": int(s.get("over_budget_steps", 0)), "deadline_misses": int(s.get("deadline_misses", 0)),
@@ -56,10 +93,10 @@ RUNS: tuple[tuple[str, str, tuple[str, ...]], ...] = (
 )
 
 
-def _run(tree: str, scenario: str, extra: tuple[str, ...]) -> dict[str, object]:
+def _run(tree: str, scenario: str, extra: tuple[str, ...], replays: int = 0) -> dict[str, object]:
     env = {**os.environ, "PYTHONPATH": os.path.abspath(tree), "MPLBACKEND": "Agg"}
-    out = subprocess.run([sys.executable, "-c", CHILD, scenario, *extra], env=env, capture_output=True, text=True,
-                         check=True, cwd=os.path.abspath(tree))
+    out = subprocess.run([sys.executable, "-c", CHILD, scenario, str(replays), *extra], env=env,
+                         capture_output=True, text=True, check=True, cwd=os.path.abspath(tree))
     return dict(json.loads(out.stdout.strip().splitlines()[-1]))
 
 
@@ -72,6 +109,9 @@ def main() -> int:
     ap.add_argument("--json", default=None, help="write every number here")
     ap.add_argument("--b-set", action="append", default=[], metavar="KEY=VALUE",
                     help="a scenario override for tree B's runs only (repeatable), e.g. to compare an option")
+    ap.add_argument("--replay", type=int, default=0, metavar="K",
+                    help="also replay each run's observations K times to fresh controllers and report the "
+                    "least time of each step (the same work per step: most of a noisy machine's noise gone)")
     args = ap.parse_args()
     trees = {"B": args.b} if args.a is None else {"A": args.a, "B": args.b}
     only = set(filter(None, args.only.split(",")))
@@ -81,7 +121,7 @@ def main() -> int:
         for label, scn, extra in runs:
             for t, tree in trees.items():
                 more = tuple(args.b_set) if t == "B" else ()
-                got[label][t].append(_run(tree, scn, (*extra, *more)))
+                got[label][t].append(_run(tree, scn, (*extra, *more), args.replay))
     print(f"{'run':24s} tree {'median us':>9s} {'p99 us':>8s} {'max us':>8s} {'+idle us':>8s} {'>budget':>7s} "
           f"{'deadl.':>6s} {'min_gap':>9s} {'rms_jerk':>9s} {'viol':>4s} {'coll':>4s}")
     for label, _, _ in runs:
@@ -96,6 +136,13 @@ def main() -> int:
                   f"{max(int(r['over_budget']) for r in rs):7d} "  # type: ignore[call-overload]
                   f"{max(int(r['deadline_misses']) for r in rs):6d} {float(r0['min_gap']):9.4f} "  # type: ignore[call-overload]
                   f"{float(r0['rms_jerk']):9.4f} {r0['violations']!s:>4s} {r0['collisions']!s:>4s}")  # type: ignore[arg-type]
+            if "replay_median" in r0:
+                rmed = min(float(r["replay_median"]) for r in rs) * 1e6  # type: ignore[arg-type]
+                rp99 = min(float(r["replay_p99"]) for r in rs) * 1e6  # type: ignore[arg-type]
+                rmax = min(float(r["replay_max"]) for r in rs) * 1e6  # type: ignore[arg-type]
+                same = all(bool(r["replay_same"]) for r in rs)
+                print(f"{'':24s} {t:4s} replayed: median {rmed:.1f} p99 {rp99:.0f} max {rmax:.0f} us"
+                      f"{'' if same else ' (the replays commanded other jerks: timing-dependent paths)'}")
         if len(trees) == 2:
             a, b = got[label]["A"][0], got[label]["B"][0]
             d = {k: abs(float(b[k]) - float(a[k])) for k in ("min_gap", "rms_jerk")}  # type: ignore[arg-type]
