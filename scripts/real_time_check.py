@@ -8,7 +8,8 @@ on us06 and wltc_3b at ``simulation.dt = 0.05`` and on leader_brake with
 ``leader.decel`` 4, 5, 8 and 10. Each run is a fresh process per tree; with two
 trees the runs alternate A and B so that the machine's drift hits both alike.
 Prints per run and tree the median (over repeats) of the run's median step, the
-worst p99 and max over the repeats, the worst step plus the controller's idle()
+worst p99 and max over the repeats (with the CPU time of that worst step: far below
+its wall time, the machine took the core away), the worst step plus the controller's idle()
 after it ("+idle": its work for later steps once the command is out, e.g.
 mpc-qp's parametric maps; a tree without it shows its max), the steps whose
 step plus idle went over the budget (20 % of dt), the
@@ -75,7 +76,7 @@ if replays > 0 and seen:
               "replay_max": float(least.max()), "replay_same": bool(same)}
 print(json.dumps({**replay,
     "median": float(np.median(st)), "p99": float(np.percentile(st, 99)), "max": float(st.max()),
-    "max_period": float(s.get("max_period_s", st.max())),
+    "max_period": float(s.get("max_period_s", st.max())), "cpu_of_max": s.get("cpu_of_max_step_s"),
     "over_budget": int(s.get("over_budget_steps", 0)), "deadline_misses": int(s.get("deadline_misses", 0)),
     "fallbacks": int(s["fallbacks"]), "steps": int(st.size), "statuses": s.get("statuses", {}),
     "min_gap": float(m["min_gap"]), "rms_jerk": float(m["rms_jerk"]), "collisions": int(m["collisions"]),
@@ -122,17 +123,22 @@ def main() -> int:
             for t, tree in trees.items():
                 more = tuple(args.b_set) if t == "B" else ()
                 got[label][t].append(_run(tree, scn, (*extra, *more), args.replay))
-    print(f"{'run':24s} tree {'median us':>9s} {'p99 us':>8s} {'max us':>8s} {'+idle us':>8s} {'>budget':>7s} "
-          f"{'deadl.':>6s} {'min_gap':>9s} {'rms_jerk':>9s} {'viol':>4s} {'coll':>4s}")
+    print(f"{'run':24s} tree {'median us':>9s} {'p99 us':>8s} {'max us':>8s} {'cpu@max':>8s} {'+idle us':>8s} "
+          f"{'>budget':>7s} {'deadl.':>6s} {'min_gap':>9s} {'rms_jerk':>9s} {'viol':>4s} {'coll':>4s}")
     for label, _, _ in runs:
         for t in trees:
             rs = got[label][t]
             med = float(np.median([float(r["median"]) for r in rs])) * 1e6  # type: ignore[arg-type]
             p99 = max(float(r["p99"]) for r in rs) * 1e6  # type: ignore[arg-type]
-            mx = max(float(r["max"]) for r in rs) * 1e6  # type: ignore[arg-type]
+            worst = max(rs, key=lambda r: float(r["max"]))  # type: ignore[arg-type]
+            mx = float(worst["max"]) * 1e6  # type: ignore[arg-type]
+            # The CPU time of that step (a tree without it: blank): far below its wall time, the
+            # machine took the core away, not the controller's work.
+            cm = worst.get("cpu_of_max")
+            cpu = f"{float(cm) * 1e6:8.0f}" if cm is not None else f"{'':8s}"  # type: ignore[arg-type]
             mp = max(float(r.get("max_period", r["max"])) for r in rs) * 1e6  # type: ignore[arg-type]
             r0 = rs[0]
-            print(f"{label:24s} {t:4s} {med:9.1f} {p99:8.0f} {mx:8.0f} {mp:8.0f} "
+            print(f"{label:24s} {t:4s} {med:9.1f} {p99:8.0f} {mx:8.0f} {cpu} {mp:8.0f} "
                   f"{max(int(r['over_budget']) for r in rs):7d} "  # type: ignore[call-overload]
                   f"{max(int(r['deadline_misses']) for r in rs):6d} {float(r0['min_gap']):9.4f} "  # type: ignore[call-overload]
                   f"{float(r0['rms_jerk']):9.4f} {r0['violations']!s:>4s} {r0['collisions']!s:>4s}")  # type: ignore[arg-type]

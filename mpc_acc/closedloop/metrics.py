@@ -166,7 +166,8 @@ def _realised_jerk_excess(jerk: FloatArray, accel_rate: FloatArray | None, jl_v:
 
 
 def solver_stats(step_time: FloatArray, modes: Sequence[str], ctrl: object,
-                 step_budget_s: float | None = None, idle_time: FloatArray | None = None) -> dict[str, Any]:
+                 step_budget_s: float | None = None, idle_time: FloatArray | None = None,
+                 cpu_time: FloatArray | None = None) -> dict[str, Any]:
     """Steps, failures, fallbacks and step-time statistics of a run.
 
     Parameters
@@ -185,6 +186,10 @@ def solver_stats(step_time: FloatArray, modes: Sequence[str], ctrl: object,
     idle_time : ndarray, optional
         Wall time of the controller's ``idle()`` after each step [s] (its work for
         later steps, once the command is out); it counts towards the budget.
+    cpu_time : ndarray, optional
+        CPU time of each step (the stepping thread's, :func:`time.thread_time`) [s]:
+        a step whose wall time is far above its CPU time waited for the machine
+        (another process, the hypervisor), not for the controller's work.
 
     Returns
     -------
@@ -195,7 +200,9 @@ def solver_stats(step_time: FloatArray, modes: Sequence[str], ctrl: object,
         ``max_period_s`` (step plus idle, the controller's share of a control
         period) [s], ``step_budget_s`` [s] (or None), ``over_budget_steps``
         (steps whose time plus idle exceeded the budget, strictly),
-        ``over_budget_share`` (those steps / steps) and ``modes`` (steps per mode).
+        ``over_budget_share`` (those steps / steps) and ``modes`` (steps per mode);
+        with ``cpu_time`` also ``max_step_cpu_s``, ``p99_step_cpu_s`` and
+        ``cpu_of_max_step_s`` (the CPU time of the step with the longest wall time) [s].
     """
     st = step_time
     idle = np.zeros(st.size) if idle_time is None else np.asarray(idle_time, dtype=np.float64)[:st.size]
@@ -203,7 +210,7 @@ def solver_stats(step_time: FloatArray, modes: Sequence[str], ctrl: object,
         idle = np.concatenate([idle, np.zeros(st.size - idle.size)])
     period = st + idle
     over = int(np.count_nonzero(period > step_budget_s)) if step_budget_s is not None else 0
-    return {
+    out: dict[str, Any] = {
         "steps": int(st.size),
         "failures": int(getattr(ctrl, "failures", 0)),
         "fallbacks": int(getattr(ctrl, "fallbacks", 0)),
@@ -227,3 +234,10 @@ def solver_stats(step_time: FloatArray, modes: Sequence[str], ctrl: object,
         "over_budget_share": over / st.size if st.size else 0.0,
         "modes": {m: modes.count(m) for m in sorted(set(modes))},
     }
+    if cpu_time is not None:
+        cpu = np.asarray(cpu_time, dtype=np.float64)[:st.size]
+        if cpu.size == st.size and st.size:
+            out["max_step_cpu_s"] = float(np.max(cpu))
+            out["p99_step_cpu_s"] = float(np.percentile(cpu, 99))
+            out["cpu_of_max_step_s"] = float(cpu[int(np.argmax(st))])
+    return out

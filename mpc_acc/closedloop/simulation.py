@@ -138,6 +138,7 @@ def simulate(
     acmd_c: list[float] = []
     st_c: list[float] = []
     idle_c: list[float] = []  # the controller's idle() after each step [s]
+    cpu_c: list[float] = []  # the CPU time of each step (this thread's) [s]
     rate_c: list[float] = []  # the realised jerk: largest |a'| of each step while the car moved
     modes: list[str] = []
     leader_faults: dict[str, int] = {}  # steps the controller held or lost the leader
@@ -162,9 +163,11 @@ def simulate(
             if k == 0:
                 ctrl.reset(sensor.detect(obs))  # a run starts with a working sensor: no fault at the reset
             seen = sensor.report(obs)
+            c0 = time.thread_time()  # the step's CPU time too: a wall time far above it is the OS's
             t0 = time.perf_counter()
             cmd = ctrl.step(seen)
             elapsed = time.perf_counter() - t0
+            cpu_c.append(time.thread_time() - c0)
             plant.apply(cmd, dt)
             # The command is out: the controller's work for later steps (controllers.base.Controller.idle).
             t1 = time.perf_counter()
@@ -212,7 +215,7 @@ def simulate(
         accel_rate=np.array(rate_c, dtype=np.float64),
     )
     stats = solver_stats(cols["st"][: len(modes)], modes, ctrl, budget,  # the controller's steps
-                         idle_time=np.array(idle_c, dtype=np.float64))
+                         idle_time=np.array(idle_c, dtype=np.float64), cpu_time=np.array(cpu_c, dtype=np.float64))
     stats["leader_held_steps"] = leader_faults.get("held", 0)
     stats["leader_lost_steps"] = leader_faults.get("lost", 0)
     stats["statuses"] = dict(sorted(statuses.items()))

@@ -177,6 +177,37 @@ class _ScriptedClock:
         self.calls += 1
         return float(k) + (0.0, self.ticks[k] / 1024.0, 0.5, 0.5 + self.idle[k] / 1024.0)[phase]
 
+    @staticmethod
+    def thread_time():
+        return 0.0  # the steps' CPU time is not scripted
+
+
+def test_a_step_that_waits_shows_as_wall_time_not_cpu_time(problems_dir):
+    # Oracle: sleeping takes no CPU time. One step of the run sleeps 20 ms (as if the machine had
+    # taken the core away): it is the longest step by wall time, and its CPU time is a small part
+    # of that; every step's CPU time is at most its wall time (to the clocks' reading order).
+    import time
+
+    from mpc_acc.controllers import make_controller
+
+    sc = load_scenario(problems_dir / "closed_loop_approach.toml", ["controller.name=minjerk",
+                                                                    "simulation.duration=10"])
+    ctrl = make_controller("minjerk", sc.config_for("minjerk"))
+    step, calls = ctrl.step, [0]
+
+    def waiting(obs):
+        calls[0] += 1
+        if calls[0] == 50:
+            time.sleep(0.02)
+        return step(obs)
+
+    ctrl.step = waiting
+    sv = simulate(sc, ctrl).solver
+    assert sv["max_step_s"] >= 0.02
+    assert sv["cpu_of_max_step_s"] < 0.25 * sv["max_step_s"]
+    assert 0.0 < sv["max_step_cpu_s"] <= sv["max_step_s"] + 1e-4
+    assert sv["p99_step_cpu_s"] <= sv["max_step_cpu_s"]
+
 
 def test_step_time_tails_and_over_budget_count_on_known_step_times(problems_dir, monkeypatch):
     # Step k takes (k % 10) / 1024 s; the budget 5/1024 s is exceeded (strictly) by the steps with
