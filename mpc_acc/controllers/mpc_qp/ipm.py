@@ -386,7 +386,7 @@ class BandedIpm:
         self._A_vals: tuple[FloatArray, FloatArray, tuple[FloatArray, FloatArray, bool]] = (
             np.zeros(0), np.zeros(0), (np.zeros((N, 3, 3)), np.zeros((N, 3)), False))
         self._band_key: FloatArray | None = None
-        self._band = np.zeros(self.shape, order="F")
+        self._band: FloatArray = np.zeros((0, 0))  # built by _band_base when the band LU first runs
         self._no_band = np.zeros(1)  # the compiled Riccati iterations' stand-in for the band storage
         self._ab = np.zeros(self.shape, order="F")
         self._abf = self._ab.reshape(-1, order="F")  # a view (column-major)
@@ -410,7 +410,6 @@ class BandedIpm:
         if self._A_key is not Ax:
             self._A_vals = (Ax[self._E_src], Ax[self._Et_src], self._ric.dynamics(Ax))
             self._A_key = Ax
-            self._band_key = None
         return self._A_vals
 
     def _band_base(self, Ax: FloatArray) -> FloatArray:

@@ -39,7 +39,7 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["AVAILABLE", "REASONS", "candidates", "kernels", "soft_search", "solve_kernel", "untangle"]
+__all__ = ["AVAILABLE", "REASONS", "candidates", "kernels", "soft_search", "solve_kernel", "untangle", "updated_set"]
 
 REASONS = ("converged", "iteration cap", "stalled", "numerical")
 """The kernel's reason codes 0-3, in :class:`~mpc_acc.controllers.mpc_qp.ipm.IpmResult`'s words."""
@@ -500,6 +500,20 @@ def untangle(lower: Any, upper: Any, acc_pos: Any, jerk_pos: Any) -> bool:
             dropped = True
         fixed = acc or (fixed and jk)
     return dropped
+
+
+def updated_set(lower: Any, upper: Any, wrong: Any, rows: Any, below: Any, above: Any, row_tol: float,
+                acc_pos: Any, jerk_pos: Any) -> tuple[Any, Any]:
+    """The primal-dual active-set update in numpy (the compiled loops' ``_update``), as new arrays.
+
+    Violated rows enter, wrong-signed ones leave, then :func:`untangle` drops the
+    dependent jerk rows. ``rows``: the QP rows of the set's entries (``below`` and
+    ``above`` are per QP row).
+    """
+    new_lower = (lower & ~wrong) | (below[rows] > row_tol)
+    new_upper = (upper & ~wrong) | (above[rows] > row_tol)
+    untangle(new_lower, new_upper, acc_pos, jerk_pos)
+    return new_lower, new_upper
 
 
 def _update(lower: Any, upper: Any, wrong: Any, rows: Any, below: Any, above: Any, row_tol: float,

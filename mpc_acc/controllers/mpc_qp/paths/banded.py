@@ -423,9 +423,7 @@ class BandedPath:
             if max(float(below[soft].max()), float(above[soft].max())) > tol:
                 self.left = (lower & ~wrong, upper & ~wrong, below, above)
                 break
-            new_lower = (lower & ~wrong) | (below[br] > tol)
-            new_upper = (upper & ~wrong) | (above[br] > tol)
-            kernels.untangle(new_lower, new_upper, *self._chain)
+            new_lower, new_upper = kernels.updated_set(lower, upper, wrong, br, below, above, tol, *self._chain)
             new = new_lower.tobytes() + new_upper.tobytes()
             if new in visited:  # no change, or back to a set tried before (a cycle)
                 if new != lower.tobytes() + upper.tobytes():

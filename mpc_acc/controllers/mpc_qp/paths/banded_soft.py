@@ -467,9 +467,7 @@ class BandedSoftPath:
             if guesses:
                 lower, upper = guesses.pop(0)
                 continue
-            new_lower = (lower & ~wrong) | (below[cand] > tol)
-            new_upper = (upper & ~wrong) | (above[cand] > tol)
-            kernels.untangle(new_lower, new_upper, *self._chain)
+            new_lower, new_upper = kernels.updated_set(lower, upper, wrong, cand, below, above, tol, *self._chain)
             if np.array_equal(new_lower, lower) and np.array_equal(new_upper, upper):
                 break
             lower, upper = new_lower, new_upper
