@@ -249,11 +249,6 @@ class _RiccatiMaps:
         self.slot = slot
         self.ok = ok
 
-    def dynamics(self, Ax: FloatArray) -> tuple[FloatArray, FloatArray, bool]:
-        """``(F, G, ok)`` of the step's A values (ok: every coefficient of ``x_{k+1}`` and ``x_0`` is 1)."""
-        ext = np.append(Ax, 0.0)  # index -1: an entry that is not in A
-        return ext[self.F_src], ext[self.G_src], bool((Ax[self.one_src] == 1.0).all())
-
 
 class BandedIpm:
     """Mehrotra's predictor-corrector on the banded KKT system of one :class:`QpLayout`.
@@ -383,8 +378,9 @@ class BandedIpm:
         self._P_key: FloatArray | None = None
         self._P_vals: tuple[FloatArray, FloatArray] = (np.zeros(nh), np.zeros(0))
         self._A_key: FloatArray | None = None
-        self._A_vals: tuple[FloatArray, FloatArray, tuple[FloatArray, FloatArray, bool]] = (
-            np.zeros(0), np.zeros(0), (np.zeros((N, 3, 3)), np.zeros((N, 3)), False))
+        self._A_vals: tuple[FloatArray, FloatArray] = (np.zeros(0), np.zeros(0))
+        self._dyn_key: FloatArray | None = None
+        self._dyn_ok = False
         self._band_key: FloatArray | None = None
         self._band: FloatArray = np.zeros((0, 0))  # built by _band_base when the band LU first runs
         self._no_band = np.zeros(1)  # the compiled Riccati iterations' stand-in for the band storage
@@ -405,12 +401,19 @@ class BandedIpm:
             self._P_key = Px
         return self._P_vals
 
-    def _a_values(self, Ax: FloatArray) -> tuple[FloatArray, FloatArray, tuple[FloatArray, FloatArray, bool]]:
-        """(values of E, of E', the stages' dynamics); cached by identity."""
+    def _a_values(self, Ax: FloatArray) -> tuple[FloatArray, FloatArray]:
+        """(values of E, of E') for the numpy loop; cached by identity."""
         if self._A_key is not Ax:
-            self._A_vals = (Ax[self._E_src], Ax[self._Et_src], self._ric.dynamics(Ax))
+            self._A_vals = (Ax[self._E_src], Ax[self._Et_src])
             self._A_key = Ax
         return self._A_vals
+
+    def _dynamics_ok(self, Ax: FloatArray) -> bool:
+        """Whether every coefficient of ``x_{k+1}`` and ``x_0`` in A is 1 (the Riccati form); cached by identity."""
+        if self._dyn_key is not Ax:
+            self._dyn_ok = bool((Ax[self._ric.one_src] == 1.0).all())
+            self._dyn_key = Ax
+        return self._dyn_ok
 
     def _band_base(self, Ax: FloatArray) -> FloatArray:
         """The band storage of E's entries (column-major, flat), for the band LU only; cached by identity.
@@ -484,16 +487,57 @@ class BandedIpm:
         sd = self.sides(lb, ub)
         S, St, G = sd.S, sd.St, sd.G
         ns = sd.count
-        h = np.concatenate([lb[sd.lower], -ub[sd.upper]])
         eq = self.eq
-        b = lb[eq]
         Hp, Pv = self._p_values(Px)
-        Ev, Etv, (Fd, Gd, dyn_ok) = self._a_values(Ax)
         Pf, E, Et = self._Pfull, self._E, self._Et
+        var_pos, eq_pos = self.var_pos, self.eq_pos
+        if self.compiled and polish is None:
+            # The same iterations in one compiled call, from the QP's own data (the kernel gathers
+            # the values of E and of the dynamics, the bounds and the start itself). No clock
+            # inside: the iterations that fit before the deadline at the measured cost of a
+            # compiled iteration are its cap.
+            cap, by_clock = max_iter, False
+            if self.iter_cost_s and deadline < math.inf:
+                fit = max(0, int((deadline - time.perf_counter()) / self.iter_cost_s))
+                if fit < cap:
+                    cap, by_clock = fit, True
+            rm = self._ric
+            ric = self.riccati and self._dynamics_ok(Ax)
+            is_warm = warm is not None
+            xw, yw = (warm[0], warm[1]) if warm is not None else (self._no_band, self._no_band)
+            floor = WARM_FLOOR if is_warm else COLD_FLOOR
+
+            def run(ric: bool, cap: int) -> tuple[int, str, float, FloatArray, FloatArray]:
+                return kernels.solve_qp_kernel(
+                    self.M, kl, ku, self.shape[0], self._no_band if ric else self._band_base(Ax).reshape(-1, order="F"),
+                    self._flat_h, Hp, G.indptr, G.indices, G.data, S.indptr, S.indices, S.data, St.indptr,
+                    St.indices, St.data, Pf.indptr, Pf.indices, Pv, E.indptr, E.indices, self._E_src, Et.indptr,
+                    Et.indices, self._Et_src, Ax, q, lb, ub, eq, sd.lower, sd.upper, sd.row, sd.sign, var_pos,
+                    eq_pos, xw, yw, is_warm, floor, cap, stall, EPS_RES, EPS_MU, STALL_MU, STEP_TO_BOUNDARY,
+                    ric, rm.N, rm.slot, rm.hs0, rm.vx, rm.vu, rm.F_src, rm.G_src)
+
+            it_k, reason_k, res_k, x, w = run(ric, cap)
+            if ric and reason_k == "numerical":
+                # The Riccati recursion lost its accuracy (a pivot r <= 0, or a step not finite):
+                # measured on 1 of 2000 stress cases, where barrier weights of ~1e10 cancel in its
+                # subtraction. The band LU with pivoting starts again from the same point.
+                self.riccati_fallbacks += 1
+                left = cap - it_k
+                if self.iter_cost_band_s and deadline < math.inf:
+                    left = min(left, max(0, int((deadline - time.perf_counter()) / self.iter_cost_band_s)))
+                if left > 0:
+                    it2, reason_k, res_k, x, w = run(False, left)
+                    it_k += it2
+            if by_clock and reason_k == "iteration cap":
+                reason_k = "deadline"
+            ok = reason_k == "converged" and math.isfinite(float(x.sum()))
+            return IpmResult(x, w, it_k, ok, reason_k if ok or reason_k != "converged" else "numerical", res_k)
+
+        h = np.concatenate([lb[sd.lower], -ub[sd.upper]])
+        b = lb[eq]
+        Ev, Etv = self._a_values(Ax)
         meq = eq.size
         ab, abf, flat_h = self._ab, self._abf, self._flat_h
-        var_pos, eq_pos = self.var_pos, self.eq_pos
-
         if warm is not None:
             x = np.array(warm[0], dtype=float)
             y = np.array(warm[1][eq], dtype=float)
@@ -504,44 +548,6 @@ class BandedIpm:
             y = np.zeros(meq)
             floor = COLD_FLOOR
             z0 = np.full(ns, floor)
-        if self.compiled and polish is None:
-            # The same iterations in one compiled call. No clock inside: the iterations that fit
-            # before the deadline at the measured cost of a compiled iteration are its cap.
-            cap, by_clock = max_iter, False
-            if self.iter_cost_s and deadline < math.inf:
-                fit = max(0, int((deadline - time.perf_counter()) / self.iter_cost_s))
-                if fit < cap:
-                    cap, by_clock = fit, True
-            rm = self._ric
-            ric = self.riccati and dyn_ok
-            x0, y0 = (x.copy(), y.copy()) if ric else (x, y)
-
-            def run(ric: bool, cap: int) -> tuple[int, str, float, FloatArray]:
-                return kernels.solve_kernel(
-                    self.M, kl, ku, self.shape[0], self._no_band if ric else self._band_base(Ax).reshape(-1, order="F"),
-                    flat_h, Hp, G.indptr, G.indices,
-                    G.data, S.indptr, S.indices, S.data, St.indptr, St.indices, St.data, Pf.indptr, Pf.indices,
-                    Pv, E.indptr, E.indices, Ev, Et.indptr, Et.indices, Etv, q, b, h, var_pos, eq_pos, x, y, z0,
-                    floor, cap, stall, EPS_RES, EPS_MU, STALL_MU, STEP_TO_BOUNDARY,
-                    ric, rm.N, rm.slot, rm.hs0, rm.vx, rm.vu, Fd, Gd)
-
-            it_k, reason_k, res_k, z_k = run(ric, cap)
-            if ric and reason_k == "numerical":
-                # The Riccati recursion lost its accuracy (a pivot r <= 0, or a step not finite):
-                # measured on 1 of 2000 stress cases, where barrier weights of ~1e10 cancel in its
-                # subtraction. The band LU with pivoting starts again from the same point.
-                self.riccati_fallbacks += 1
-                x[:], y[:] = x0, y0
-                left = cap - it_k
-                if self.iter_cost_band_s and deadline < math.inf:
-                    left = min(left, max(0, int((deadline - time.perf_counter()) / self.iter_cost_band_s)))
-                if left > 0:
-                    it2, reason_k, res_k, z_k = run(False, left)
-                    it_k += it2
-            if by_clock and reason_k == "iteration cap":
-                reason_k = "deadline"
-            return self._result(sd, x, y, z_k, it_k, reason_k, res_k)
-
         ab0 = self._band_base(Ax)
         # Slacks and multipliers in one buffer (and their steps in another): the ratio test
         # and the update are then one operation each. (The compiled kernel starts them itself.)

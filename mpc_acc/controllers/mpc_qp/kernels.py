@@ -4,8 +4,10 @@ Each runs, in one compiled function, a loop that the numpy code runs one array
 operation at a time (tens of calls, whose overhead rather than their arithmetic
 was most of their cost):
 
-* :func:`solve_kernel`: the whole of
-  :meth:`~mpc_acc.controllers.mpc_qp.ipm.BandedIpm.solve`'s loop, Mehrotra's
+* :func:`solve_qp_kernel`: the whole of
+  :meth:`~mpc_acc.controllers.mpc_qp.ipm.BandedIpm.solve`, from the QP's own data
+  (its start, bounds and matrix values gathered inside) to the dual in OSQP's
+  convention; its loop is Mehrotra's
   predictor-corrector with the same start, step rule, residual updates,
   tolerances, cap and stall rule. Its Newton system is factorised either by the
   band LU below or (the default) by a Riccati recursion over the stages
@@ -39,7 +41,8 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["AVAILABLE", "REASONS", "candidates", "kernels", "soft_search", "solve_kernel", "untangle", "updated_set"]
+__all__ = ["AVAILABLE", "REASONS", "candidates", "kernels", "soft_search", "solve_qp_kernel", "untangle",
+           "updated_set"]
 
 REASONS = ("converged", "iteration cap", "stalled", "numerical")
 """The kernel's reason codes 0-3, in :class:`~mpc_acc.controllers.mpc_qp.ipm.IpmResult`'s words."""
@@ -438,6 +441,78 @@ def _solve(M: int, kl: int, ku: int, ld: int, ab0: Any, flat_h: Any, Hp: Any,
     return it, reason, res, z.copy()
 
 
+def _solve_qp(M: int, kl: int, ku: int, ld: int, ab0: Any, flat_h: Any, Hp: Any,
+              G_ptr: Any, G_idx: Any, G_val: Any, S_ptr: Any, S_idx: Any, S_val: Any,
+              St_ptr: Any, St_idx: Any, St_val: Any, P_ptr: Any, P_idx: Any, P_val: Any,
+              E_ptr: Any, E_idx: Any, E_src: Any, Et_ptr: Any, Et_idx: Any, Et_src: Any, Ax: Any,
+              q: Any, lb: Any, ub: Any, eq: Any, lower: Any, upper: Any, row: Any, sign: Any,
+              var_pos: Any, eq_pos: Any, x_warm: Any, y_warm: Any, warm: bool,
+              floor: float, max_iter: int, stall: int, eps_res: float, eps_mu: float, stall_mu: float,
+              step_frac: float, ric: bool, N: int, slot: Any, hs0: Any, vx: Any, vu: Any,
+              F_src: Any, G_src: Any) -> Any:
+    # BandedIpm.solve's compiled call from the QP's own data: gathers E's, E''s and the
+    # stages' dynamics values from A's, the one-sided bounds h, the rows' rhs b and the start
+    # (warm: x_warm, the equality part and the sides' multipliers of the OSQP-convention
+    # dual y_warm, at least floor; cold: zero, zero and floor), runs _solve, and returns
+    # (iterations, reason, residual, x, w) with w the dual in OSQP's convention. The same
+    # values as the numpy expressions it replaces (gathers, negations, np.maximum, and
+    # np.bincount's summation in index order); the inputs are not modified.
+    n = q.size
+    meq = eq.size
+    nl = lower.size
+    ns = nl + upper.size
+    Ev = np.empty(E_src.size)
+    for i in range(E_src.size):
+        Ev[i] = Ax[E_src[i]]
+    Etv = np.empty(Et_src.size)
+    for i in range(Et_src.size):
+        Etv[i] = Ax[Et_src[i]]
+    Fd = np.zeros(F_src.shape)
+    Gd = np.zeros(G_src.shape)
+    if ric:
+        for k in range(F_src.shape[0]):
+            for i in range(3):
+                e = G_src[k, i]
+                if e >= 0:
+                    Gd[k, i] = Ax[e]
+                for j in range(3):
+                    e = F_src[k, i, j]
+                    if e >= 0:
+                        Fd[k, i, j] = Ax[e]
+    h = np.empty(ns)
+    for i in range(nl):
+        h[i] = lb[lower[i]]
+    for i in range(upper.size):
+        h[nl + i] = -ub[upper[i]]
+    b = np.empty(meq)
+    for i in range(meq):
+        b[i] = lb[eq[i]]
+    z0 = np.empty(ns)
+    if warm:
+        x = x_warm.copy()
+        y = np.empty(meq)
+        for i in range(meq):
+            y[i] = y_warm[eq[i]]
+        for i in range(ns):
+            v = -sign[i] * y_warm[row[i]]
+            z0[i] = v if (v > floor or v != v) else floor
+    else:
+        x = np.zeros(n)
+        y = np.zeros(meq)
+        for i in range(ns):
+            z0[i] = floor
+    it, code, res, z = _solve(M, kl, ku, ld, ab0, flat_h, Hp, G_ptr, G_idx, G_val, S_ptr, S_idx, S_val,
+                              St_ptr, St_idx, St_val, P_ptr, P_idx, P_val, E_ptr, E_idx, Ev, Et_ptr, Et_idx, Etv,
+                              q, b, h, var_pos, eq_pos, x, y, z0, floor, max_iter, stall, eps_res, eps_mu,
+                              stall_mu, step_frac, ric, N, slot, hs0, vx, vu, Fd, Gd)
+    w = np.zeros(lb.size)
+    for i in range(ns):
+        w[row[i]] += -sign[i] * z[i]
+    for i in range(meq):
+        w[eq[i]] = y[i]
+    return it, code, res, x, w
+
+
 def _rows(A_ptr: Any, A_idx: Any, A_val: Any, x: Any, lb: Any, ub: Any, ax: Any, below: Any, above: Any,
           row_tol: float) -> bool:
     # A x (CSC, column by column, as scipy's csc_matvec) and each row's violation of its
@@ -743,23 +818,24 @@ def kernels() -> SimpleNamespace:
         # Each function calls the others through this module's globals: rebind them compiled.
         g = globals()
         for name in ("_csr_mul", "_band_lu", "_band_solve", "_ric_factor", "_ric_solve", "_ratio", "_max_abs",
-                     "_residuals", "_solve", "_rows", "_wrong_signs", "untangle", "_update", "_guess", "_candidates",
-                     "_soft_search"):
+                     "_residuals", "_solve", "_solve_qp", "_rows", "_wrong_signs", "untangle", "_update", "_guess",
+                     "_candidates", "_soft_search"):
             g[name] = jit(g[name])
         _KERNELS = SimpleNamespace(band_lu=g["_band_lu"], band_solve=g["_band_solve"], ric_factor=g["_ric_factor"],
-                                   ric_solve=g["_ric_solve"], solve=g["_solve"], candidates=g["_candidates"],
-                                   soft_search=g["_soft_search"])
+                                   ric_solve=g["_ric_solve"], solve=g["_solve"], solve_qp=g["_solve_qp"],
+                                   candidates=g["_candidates"], soft_search=g["_soft_search"])
     return _KERNELS
 
 
-def solve_kernel(*args: Any) -> tuple[int, str, float, np.ndarray]:
-    """Run the compiled loop (``x`` and ``y`` in the arguments are updated in place).
+def solve_qp_kernel(*args: Any) -> tuple[int, str, float, np.ndarray, np.ndarray]:
+    """Run the compiled loop on a QP's own data (its inputs are not modified).
 
-    Returns ``(iterations, reason, residual, z)``; the arguments are those of the
-    private ``_solve``, assembled by :meth:`~mpc_acc.controllers.mpc_qp.ipm.BandedIpm.solve`.
+    Returns ``(iterations, reason, residual, x, w)``, ``w`` the dual in OSQP's
+    convention; the arguments are those of the private ``_solve_qp``, assembled by
+    :meth:`~mpc_acc.controllers.mpc_qp.ipm.BandedIpm.solve`.
     """
-    it, code, res, z = kernels().solve(*args)
-    return int(it), REASONS[int(code)], float(res), z
+    it, code, res, x, w = kernels().solve_qp(*args)
+    return int(it), REASONS[int(code)], float(res), x, w
 
 
 def candidates(*args: Any) -> tuple[int, int, bool]:

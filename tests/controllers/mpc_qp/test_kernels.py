@@ -100,6 +100,39 @@ def test_compiled_iterations_are_the_numpy_ones(name, N):
     assert abs(a2.iterations - b2.iterations) <= its and np.abs(a2.x - b2.x).max() <= tol * scale
 
 
+@pytest.mark.parametrize("name", sorted(OBSERVATIONS))
+def test_compiled_solve_keeps_its_inputs_and_returns_an_osqp_dual(name):
+    # The kernel gathers the start, the bounds and the matrix values itself and returns the dual
+    # in OSQP's convention: its inputs (the warm start among them, which a Riccati fallback
+    # starts from again) are not modified, the primal is the numpy method's to rounding, and
+    # the dual meets stationarity and has the signs of OSQP's convention.
+    ctrl, step, _ = _qp(name, 50)
+    args = (step.Px, step.Ax, step.q, step.lbd, step.ubd)
+    kept = [np.array(a, copy=True) for a in args]
+    slow, fast = BandedIpm(ctrl.layout, compiled=False), BandedIpm(ctrl.layout)
+    a = slow.solve(*args, max_iter=200)
+    warm = (a.x + 0.01, a.y.copy())
+    warm_kept = (warm[0].copy(), warm[1].copy())
+    for w in (None, warm):
+        r = fast.solve(*args, w, max_iter=200)
+        ref = slow.solve(*args, w, max_iter=200)
+        assert r.converged and ref.converged and r.iterations == ref.iterations
+        assert np.abs(r.x - ref.x).max() <= 1e-9 * (1.0 + np.abs(ref.x).max())
+        # Stationarity in OSQP's convention, P x + q + A'y = 0, to the method's tolerance (the
+        # multipliers are not unique where bounds, the jerk limit and the dynamics bind together).
+        terms = (step.P @ r.x, step.q, step.A.T @ r.y)
+        assert np.abs(sum(terms)).max() <= 1e-8 * (1.0 + max(np.abs(t).max() for t in terms))
+        # OSQP's signs: a row with only a lower bound has y < 0, one with only an upper bound
+        # y > 0 (its side's multiplier, > 0 in the interior point), one with none y = 0.
+        lo, up = np.isfinite(step.lbd) & (step.lbd > -1e20), np.isfinite(step.ubd) & (step.ubd < 1e20)
+        ineq = np.zeros(lo.size, dtype=bool)
+        ineq[fast.ineq] = True
+        assert (r.y[ineq & lo & ~up] < 0.0).all() and (r.y[ineq & up & ~lo] > 0.0).all()
+        assert (r.y[ineq & ~lo & ~up] == 0.0).all()
+    assert all(np.array_equal(a, b) for a, b in zip(args, kept, strict=True))
+    assert np.array_equal(warm[0], warm_kept[0]) and np.array_equal(warm[1], warm_kept[1])
+
+
 def test_compiled_cap_stall_and_deadline():
     ctrl, step, _ = _qp("outside_envelope")
     args = (step.Px, step.Ax, step.q, step.lbd, step.ubd)
