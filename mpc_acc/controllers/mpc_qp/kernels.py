@@ -63,9 +63,55 @@ def _csr_mul(indptr: Any, indices: Any, data: Any, v: Any, out: Any) -> None:
 def _band_lu(ab: Any, M: int, kl: int, ku: int, ld: int, piv: Any) -> bool:
     # K[r, c] is ab[kv + r - c + c * ld]; LAPACK's dgbtf2: partial pivoting, L's multipliers
     # below the diagonal, U in the kv = kl + ku superdiagonals (fill-in included).
+    return _band_lu_steps(ab, M, kl, ku, ld, piv, 0, 0)
+
+
+def _band_lu_from(ab: Any, M: int, kl: int, ku: int, ld: int, piv: Any, j0: int) -> bool:
+    # The LU of a matrix that differs from the last one factorised in ab only in rows >= j0 + kl:
+    # ab's columns < j0 hold that LU (piv[:j0] its pivots), its columns >= j0 the new matrix
+    # (fill rows zero). The steps j < j0 of _band_lu read and write only rows j..j + kl < j0 + kl,
+    # where the two matrices agree: their pivots, multipliers and the finished columns < j0 are
+    # the new matrix's too. The steps before j0 that reached columns >= j0 (ju >= j0) are applied
+    # to them again from those pivots and multipliers, and the elimination goes on from step j0:
+    # bit for bit what _band_lu gives from the whole new matrix.
     kv = kl + ku
     ju = 0
-    for j in range(M):
+    for j in range(j0):
+        jp = piv[j] - j
+        ju = max(ju, min(j + ku + jp, M - 1))
+        if ju < j0:
+            continue
+        if jp != 0:
+            _swap_rows(ab, j, jp, j0, ju, kv, ld)
+        _eliminate(ab, j, min(kl, M - 1 - j), j0, ju, kv, ld)
+    return _band_lu_steps(ab, M, kl, ku, ld, piv, j0, ju)
+
+
+def _swap_rows(ab: Any, j: int, jp: int, c0: int, c1: int, kv: int, ld: int) -> None:
+    # Step j's row interchange (rows j and j + jp) in columns c0..c1.
+    for c in range(c0, c1 + 1):
+        p = kv + j - c + c * ld
+        q = kv + j + jp - c + c * ld
+        tmp = ab[p]
+        ab[p] = ab[q]
+        ab[q] = tmp
+
+
+def _eliminate(ab: Any, j: int, km: int, c0: int, c1: int, kv: int, ld: int) -> None:
+    # Step j's elimination in columns c0..c1 with the km multipliers of column j.
+    col = j * ld
+    for c in range(c0, c1 + 1):
+        f = ab[kv + j - c + c * ld]
+        if f != 0.0:
+            base = kv + j - c + c * ld
+            for i in range(1, km + 1):
+                ab[base + i] -= ab[kv + i + col] * f
+
+
+def _band_lu_steps(ab: Any, M: int, kl: int, ku: int, ld: int, piv: Any, j0: int, ju: int) -> bool:
+    # _band_lu's elimination steps j0..M-1 (ju: the last column the steps before j0 reached).
+    kv = kl + ku
+    for j in range(j0, M):
         km = min(kl, M - 1 - j)
         col = j * ld
         jp = 0
@@ -80,22 +126,12 @@ def _band_lu(ab: Any, M: int, kl: int, ku: int, ld: int, piv: Any) -> bool:
             return False
         ju = max(ju, min(j + ku + jp, M - 1))
         if jp != 0:
-            for c in range(j, ju + 1):
-                p = kv + j - c + c * ld
-                s = kv + j + jp - c + c * ld
-                tmp = ab[p]
-                ab[p] = ab[s]
-                ab[s] = tmp
+            _swap_rows(ab, j, jp, j, ju, kv, ld)
         if km > 0:
             inv = 1.0 / ab[kv + col]
             for i in range(1, km + 1):
                 ab[kv + i + col] *= inv
-            for c in range(j + 1, ju + 1):
-                f = ab[kv + j - c + c * ld]
-                if f != 0.0:
-                    base = kv + j - c + c * ld
-                    for i in range(1, km + 1):
-                        ab[base + i] -= ab[kv + i + col] * f
+            _eliminate(ab, j, km, j + 1, ju, kv, ld)
     return True
 
 
@@ -608,6 +644,20 @@ def _update(lower: Any, upper: Any, wrong: Any, rows: Any, below: Any, above: An
     return False
 
 
+def _restart_at(lower: Any, upper: Any, done: Any, first_row: Any, M: int, kl: int, have: bool) -> int:
+    # The step that the LU of the active set (lower | upper) starts from (_band_lu_from) when
+    # the buffers hold that of the set ``done`` (have): the first row the change reaches
+    # (first_row[i]: the first row candidate i's entries are in) less kl; M when the set is
+    # ``done`` (its LU is there); 0 without an LU.
+    if not have:
+        return 0
+    r0 = M
+    for i in range(lower.size):
+        if (lower[i] or upper[i]) != done[i] and first_row[i] < r0:
+            r0 = first_row[i]
+    return M if r0 == M else max(0, r0 - kl)
+
+
 def _guess(guesses: Any, gi: int, lower: Any, upper: Any) -> None:
     for i in range(lower.size):
         lower[i] = guesses[gi, 0, i]
@@ -626,30 +676,37 @@ def _candidates(M: int, kl: int, ku: int, ld: int, base: Any, fx_flat: Any, fx_o
     # 1 a soft or slack row violated (below, above, wrong hold that candidate), 2 given up,
     # 3 given up on a cycle;
     # valid: ab and piv hold the LU of the set in ``factored``. With ``reuse`` they hold that
-    # of the first candidate's set already (the last call's). An update back to a set tried
-    # before is a cycle (the updates are deterministic): given up at once.
+    # of ``factored`` on this base already (the last call's): the first candidate's starts from
+    # it. An update back to a set tried before is a cycle (the updates are deterministic): given
+    # up at once.
     m = lb.size
     nb = br.size
     ax = np.empty(m)
     visited = np.empty((max(tries, 1), nb), dtype=np.int8)
+    have = reuse
     tried = 0
     while tried < tries:
         for e in range(nb):
             visited[tried, e] = (1 if lower[e] else 0) + (2 if upper[e] else 0)
         tried += 1
-        if not (reuse and tried == 1):
-            ab[:] = base
+        # A set's system differs from base in the rows of its fixed variables only: against the
+        # factorised set, the LU starts again from the first row that changed (_band_lu_from).
+        j0 = _restart_at(lower, upper, factored, fx_pos, M, kl, have)
+        if j0 < M:
+            start = j0 * ld
+            ab[start:] = base[start:]
             for e in range(fx_flat.size):
                 j = fx_owner[e]
-                if lower[j] or upper[j]:
+                if (lower[j] or upper[j]) and fx_flat[e] >= start:
                     ab[fx_flat[e]] = 0.0
             for e in range(nb):
                 on = lower[e] or upper[e]
                 factored[e] = on
-                if on:
+                if on and fx_diag[e] >= start:
                     ab[fx_diag[e]] = 1.0
-            if not _band_lu(ab, M, kl, ku, ld, piv):
+            if not (_band_lu_from(ab, M, kl, ku, ld, piv, j0) if j0 > 0 else _band_lu(ab, M, kl, ku, ld, piv)):
                 return 2, tried, False
+            have = True
         sol[:] = 0.0
         for i in range(eq_pos.size):
             sol[eq_pos[i]] = lb[eq_rows[i]]
@@ -696,11 +753,14 @@ def _soft_search(M: int, kl: int, ku: int, ld: int, base: Any, cons_flat: Any, c
                  eq_pos: Any, eq_rows: Any, q: Any, q_fix: Any, A_ptr: Any, A_idx: Any, A_val: Any, cand: Any,
                  lb: Any, ub: Any, lb_c: Any, ub_c: Any, soft_idx: Any, slack_of_soft: Any, guesses: Any,
                  budget: int, reg: float, conflict: float, row_tol: float, dual_tol: float,
-                 lower: Any, upper: Any, x: Any, lam: Any, sol: Any, acc_pos: Any, jerk_pos: Any) -> Any:
+                 lower: Any, upper: Any, x: Any, lam: Any, sol: Any, minrow: Any, acc_pos: Any,
+                 jerk_pos: Any) -> Any:
     # The soft banded path's search (BandedSoftPath._search): the guesses in order, then
     # primal-dual updates, within ``budget`` candidates, each one factorisation of the
     # regularised system of its active set. Returns (code, factorisations): 0 accepted (lower,
-    # upper, x, lam, sol hold it), 2 given up.
+    # upper, x, lam, sol hold it), 2 given up. minrow: the first row of the system each
+    # candidate row's entries reach (a set's LU starts again from the first row that changed
+    # since the last one, _band_lu_from).
     n = x.size
     m = lb.size
     nc = cand.size
@@ -716,29 +776,38 @@ def _soft_search(M: int, kl: int, ku: int, ld: int, base: Any, cons_flat: Any, c
     gi = 1
     _guess(guesses, 0, lower, upper)
     made = 0
+    have = False  # whether ab holds the LU of the set in fset
+    fset = np.zeros(nc, dtype=np.bool_)
     for _ in range(budget):
-        ab[:] = base
-        for e in range(cons_flat.size):
-            j = mi[cons_mult[e]]
-            if lower[j] or upper[j]:
-                ab[cons_flat[e]] = cons_vals[e]
-        for k in range(mi.size):
-            if lower[mi[k]] or upper[mi[k]]:
-                ab[mdiag_flat[k]] = -reg
-        for e in range(stat_flat.size):
-            j = fi[stat_fix[e]]
-            if lower[j] or upper[j]:
-                ab[stat_flat[e]] *= stat_scale[e]
-        for k in range(fi.size):
-            if lower[fi[k]] or upper[fi[k]]:
-                ab[fix_diag[k]] += coef[k]
-        made += 1
-        if not _band_lu(ab, M, kl, ku, ld, piv):
-            if gi >= ng:
-                break
-            _guess(guesses, gi, lower, upper)
-            gi += 1
-            continue
+        j0 = _restart_at(lower, upper, fset, minrow, M, kl, have)
+        if j0 < M:
+            start = j0 * ld
+            ab[start:] = base[start:]
+            for e in range(cons_flat.size):
+                j = mi[cons_mult[e]]
+                if (lower[j] or upper[j]) and cons_flat[e] >= start:
+                    ab[cons_flat[e]] = cons_vals[e]
+            for k in range(mi.size):
+                if (lower[mi[k]] or upper[mi[k]]) and mdiag_flat[k] >= start:
+                    ab[mdiag_flat[k]] = -reg
+            for e in range(stat_flat.size):
+                j = fi[stat_fix[e]]
+                if (lower[j] or upper[j]) and stat_flat[e] >= start:
+                    ab[stat_flat[e]] *= stat_scale[e]
+            for k in range(fi.size):
+                if (lower[fi[k]] or upper[fi[k]]) and fix_diag[k] >= start:
+                    ab[fix_diag[k]] += coef[k]
+            made += 1
+            if not (_band_lu_from(ab, M, kl, ku, ld, piv, j0) if j0 > 0 else _band_lu(ab, M, kl, ku, ld, piv)):
+                have = False
+                if gi >= ng:
+                    break
+                _guess(guesses, gi, lower, upper)
+                gi += 1
+                continue
+            for i in range(nc):
+                fset[i] = lower[i] or upper[i]
+            have = True
         for i in range(nc):
             bound[i] = ub_c[i] if upper[i] else (lb_c[i] if lower[i] else 0.0)
         sol[:] = 0.0
@@ -817,12 +886,14 @@ def kernels() -> SimpleNamespace:
         jit = numba.njit(cache=True, nogil=True)
         # Each function calls the others through this module's globals: rebind them compiled.
         g = globals()
-        for name in ("_csr_mul", "_band_lu", "_band_solve", "_ric_factor", "_ric_solve", "_ratio", "_max_abs",
-                     "_residuals", "_solve", "_solve_qp", "_rows", "_wrong_signs", "untangle", "_update", "_guess",
+        for name in ("_csr_mul", "_swap_rows", "_eliminate", "_band_lu_steps", "_band_lu_from", "_band_lu",
+                     "_band_solve", "_ric_factor", "_ric_solve", "_ratio", "_max_abs", "_residuals", "_solve",
+                     "_solve_qp", "_rows", "_wrong_signs", "untangle", "_update", "_restart_at", "_guess",
                      "_candidates", "_soft_search"):
             g[name] = jit(g[name])
-        _KERNELS = SimpleNamespace(band_lu=g["_band_lu"], band_solve=g["_band_solve"], ric_factor=g["_ric_factor"],
-                                   ric_solve=g["_ric_solve"], solve=g["_solve"], solve_qp=g["_solve_qp"],
+        _KERNELS = SimpleNamespace(band_lu=g["_band_lu"], band_lu_from=g["_band_lu_from"], band_solve=g["_band_solve"],
+                                   ric_factor=g["_ric_factor"], ric_solve=g["_ric_solve"], solve=g["_solve"],
+                                   solve_qp=g["_solve_qp"],
                                    candidates=g["_candidates"], soft_search=g["_soft_search"])
     return _KERNELS
 

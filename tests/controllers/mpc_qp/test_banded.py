@@ -242,3 +242,39 @@ def test_a_cycle_of_updates_ends_the_step_in_both_loops():
     cap = 31
     assert max(t for t, _ in tried_a) <= cap and max(t for t, _ in tried_b) <= cap
     np.testing.assert_allclose(a.jerk_cmd, b.jerk_cmd, rtol=0, atol=1e-6)
+
+
+def test_a_candidate_refactorised_from_the_last_set_is_the_fresh_one(monkeypatch):
+    # With the grid and P of the last call, the compiled candidate loop's first LU starts from the
+    # factors of the last call's set (from the first row in which the sets differ). Oracle: the
+    # same call with no factors kept (a whole LU): every output, the LU buffers and the pivots,
+    # bit for bit, on each such call of a stop-and-go run and of us06 at dt = 0.05.
+    pytest.importorskip("numba")
+    import inspect
+
+    from mpc_acc.controllers.mpc_qp import kernels
+
+    names = list(inspect.signature(kernels._candidates).parameters)
+    at = {k: names.index(k) for k in ("ab", "reuse", "factored", "lower", "upper")}
+    run = kernels.candidates
+    checked = []
+
+    def both(*args):
+        if not args[at["reuse"]]:
+            return run(*args)
+        moved = bool(np.any((args[at["lower"]] | args[at["upper"]]) != args[at["factored"]]))
+        fresh = [a.copy() if isinstance(a, np.ndarray) else a for a in args]
+        fresh[at["reuse"]] = False
+        fresh[at["ab"]] = np.full_like(fresh[at["ab"]], np.nan)  # nothing kept
+        out_fresh = run(*fresh)
+        out = run(*args)
+        same = out == out_fresh and all(a.tobytes() == b.tobytes()
+                                        for a, b in zip(args, fresh, strict=True) if isinstance(a, np.ndarray))
+        checked.append((same, moved))
+        return out
+
+    monkeypatch.setattr(kernels, "candidates", both)
+    for case in ("stop_and_go", "us06"):
+        _run(case, True, compiled=True)
+    assert all(same for same, _ in checked)
+    assert sum(moved for _, moved in checked) >= 3  # first candidates that started from another set's factors

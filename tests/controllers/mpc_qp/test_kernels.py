@@ -65,6 +65,51 @@ def test_band_lu_solves_as_lapack_and_dense(M, kl, ku, diag):
     assert np.allclose(K @ x, b, atol=1e-8 * (1.0 + np.abs(K).max() * np.abs(x).max()))
 
 
+def _row_entries(flat, M, kl, ku, r):
+    """Positions of row ``r``'s band entries in column-major band storage."""
+    c = np.arange(max(0, r - kl), min(M, r + ku + 1))
+    return kl + ku + r - c + c * (2 * kl + ku + 1)
+
+
+@pytest.mark.parametrize("M, kl, ku", [(12, 1, 2), (60, 4, 4), (120, 6, 6), (200, 7, 3)])
+@pytest.mark.parametrize("diag", [5.0, 1e-3])
+def test_a_restarted_lu_is_the_whole_one_bit_for_bit(M, kl, ku, diag):
+    # The banded paths refactorise a candidate's system from the first row in which it differs
+    # from the last one factorised (kernels._band_lu_from). Oracle: the whole LU of the new
+    # matrix, the same bits and pivots, with row interchanges (a small diagonal), zero entries,
+    # changes in one row or several anywhere from the first row to the last, and new matrices
+    # that are singular (a zero row).
+    rng = np.random.default_rng(7 * M + kl)
+    ks = kernels.kernels()
+    ld = 2 * kl + ku + 1
+    checked = 0
+    for trial in range(60):
+        old = _band(M, kl, ku, rng, diag).reshape(-1, order="F")
+        old[rng.random(old.size) < 0.2] = 0.0
+        new = old.copy()
+        r0 = int(rng.integers(0, M))
+        rows = rng.choice(np.arange(r0, M), size=min(M - r0, 1 + trial % 4), replace=False)
+        for r in rows:
+            pos = _row_entries(new, M, kl, ku, r)
+            new[pos] = rng.standard_normal(pos.size) * (rng.random(pos.size) < 0.8)
+        if trial % 10 == 9:
+            new[_row_entries(new, M, kl, ku, r0)] = 0.0
+        changed = [r for r in range(M) if not np.array_equal(new[_row_entries(new, M, kl, ku, r)],
+                                                             old[_row_entries(old, M, kl, ku, r)])]
+        fac, piv = old.copy(), np.zeros(M, dtype=np.int64)
+        if not changed or not ks.band_lu(fac, M, kl, ku, ld, piv):
+            continue
+        ref, ref_piv = new.copy(), np.zeros(M, dtype=np.int64)
+        ok = ks.band_lu(ref, M, kl, ku, ld, ref_piv)
+        j0 = max(0, changed[0] - kl)
+        fac[j0 * ld:] = new[j0 * ld:]  # the columns from j0 on from the new matrix, the finished ones kept
+        assert ks.band_lu_from(fac, M, kl, ku, ld, piv, j0) == ok
+        if ok:
+            assert fac.tobytes() == ref.tobytes() and np.array_equal(piv, ref_piv)
+        checked += 1
+    assert checked >= 30
+
+
 def test_singular_band_is_reported():
     M, kl, ku = 10, 2, 2
     ab = np.zeros((2 * kl + ku + 1, M), order="F")

@@ -28,7 +28,11 @@ the candidate is the same up to rounding, at a fifth of the factorisation's cost
 too (:meth:`BandedPath.map_factors`). With numba the candidate loop of the
 fixing form runs in one compiled call
 (:func:`~mpc_acc.controllers.mpc_qp.kernels.candidates`, the same steps with the
-interior point's band LU); ``ipm_compiled = false``: LAPACK and numpy.
+interior point's band LU); ``ipm_compiled = false``: LAPACK and numpy. There a
+candidate's LU starts again from the first row in which its system differs from
+the last one factorised on the same grid and P (a set differs in the rows of the
+variables it fixes or frees; the rows before are the same LU), bit for bit the
+whole LU: on us06's interior-point steps, whose candidates all fail, 168 -> 132 us.
 """
 
 from __future__ import annotations
@@ -148,11 +152,11 @@ class BandedPath:
         self._base_vals: FloatArray = np.zeros(0)
         self._soft_start = self._soft.start
         self._chain = chain_positions(L, self.layouts[1].bound_rows)  # for kernels.untangle
-        # The compiled kernel's LU buffers, and the (grid, P, set) whose factors they hold.
+        # The compiled kernel's LU buffers, the set whose factors they hold and its (grid, P).
         self._k_ab: FloatArray = np.zeros(0)
         self._k_piv = np.empty(self.layouts[0].M, dtype=np.int64)
         self._k_factored = np.zeros(self._nb, dtype=bool)
-        self._k_tag: tuple[float, FloatArray, bytes] | None = None
+        self._k_tag: tuple[float, FloatArray] | None = None
 
     def _fixing_maps(self, L: QpLayout) -> bool:
         """Index maps of the fixing form on the system without bound rows; False if a bound row does not fit it."""
@@ -293,16 +297,17 @@ class BandedPath:
         below, above, wrong = np.empty(self._m), np.empty(self._m), np.empty(nb, dtype=bool)
         if self._k_ab.size != self._base_f.size:
             self._k_ab = np.empty(self._base_f.size)
-        # The factors in the buffers serve the first candidate when they are of its system.
+        # The factors in the buffers (of the set in _k_factored) serve the first candidate when they
+        # are of the same grid and P: its LU starts from the first row its set changes.
         tag = self._k_tag
-        reuse = tag is not None and tag[0] == key and tag[1] is Px and tag[2] == (lower | upper).tobytes()
+        reuse = tag is not None and tag[0] == key and tag[1] is Px
         code, tried, valid = kernels.candidates(
             lay.M, lay.kl, lay.ku, lay.shape[0], self._base_f, self._fx_flat_f, self._fx_owner, self._fx_col,
             self._base_vals, self._fx_diag_f, self._fx_pos, lay.eq_pos, lay.eq_rows, lay.var_pos, lay.variables,
             A.indptr, A.indices, A.data, self.layouts[1].bound_rows, self._soft_start, step.lbd, step.ubd,
             lower, upper, 1 + self._max_updates, ROW_TOL, DUAL_TOL, x, lam, sol, below, above, wrong,
             self._k_ab, self._k_piv, reuse, self._k_factored, *self._chain)
-        self._k_tag = (key, Px, self._k_factored.tobytes()) if valid else None
+        self._k_tag = (key, Px) if valid else None
         return code, tried, (x, lam, sol, below, above), wrong
 
     def warm_up(self, step: StepData) -> None:

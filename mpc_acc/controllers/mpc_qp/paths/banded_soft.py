@@ -28,8 +28,10 @@ the step at once.
 
 With numba the whole search runs in one compiled call
 (:func:`~mpc_acc.controllers.mpc_qp.kernels.soft_search`, the same steps with
-the interior point's band LU; ``ipm_compiled = false``: LAPACK and numpy, the
-factorisations then kept while the grid, P and the set stay the same).
+the interior point's band LU, each candidate's LU started again from the first
+row its set changes since the last one, bit for bit the whole LU; ``ipm_compiled
+= false``: LAPACK and numpy, the factorisations then kept while the grid, P and
+the set stay the same).
 """
 
 from __future__ import annotations
@@ -197,6 +199,15 @@ class BandedSoftPath:
         self._mdiag_flat_f = lay.col_major(self._mdiag_flat)
         self._stat_flat_f = lay.col_major(self._stat_flat)
         self._fix_diag_f = lay.col_major(lay.fix_diag)
+        # The first row of the system each candidate row's entries reach (its active and inactive
+        # forms differ there and below): the compiled search's LU starts again from the first
+        # row a set changes.
+        minrow = np.full(self._nc, lay.M, dtype=np.intp)
+        np.minimum.at(minrow, lay.mult_idx[self._cons_mult], lay.entries(self._cons_flat)[0])
+        np.minimum.at(minrow, lay.mult_idx, lay.entries(self._mdiag_flat)[0])
+        np.minimum.at(minrow, lay.fix_idx[lay.stat_fix], lay.entries(self._stat_flat)[0])
+        np.minimum.at(minrow, lay.fix_idx, lay.entries(lay.fix_diag)[0])
+        self._minrow = minrow
         self.compiled = bool(compiled and kernels.AVAILABLE)
         # (grid key, Px, active set, factors) of the systems last used.
         self._factors: list[tuple[float, FloatArray, bytes, SoftFactors]] = []
@@ -389,7 +400,7 @@ class BandedSoftPath:
             self._fix_diag_f, base.coef, lay.mult_idx, lay.fix_idx, lay.bound_pos, lay.fix_pos, lay.var_pos,
             lay.eq_pos, lay.eq_rows, q, q[lay.fix_var], A.indptr, A.indices, A.data, cand, lb, ub, lb[cand],
             ub[cand], self._soft_idx, self._slack_of_soft, gs, budget, REGULARISATION, CONFLICT, ROW_TOL,
-            DUAL_TOL, lower, upper, x, lam, sol, *self._chain)
+            DUAL_TOL, lower, upper, x, lam, sol, self._minrow, *self._chain)
         self.factorisations += made
         return code, lower, upper, x, lam, sol
 
