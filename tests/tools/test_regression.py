@@ -19,9 +19,11 @@ the fixing form's factors udds/mpc-qp by 2.7e-16, every count equal; the banded
 paths' untangling of dependent active sets (issue 12) moved 3 mpc-qp runs of
 leader_brake by at most 4.9e-9 (steps the interior point or OSQP answered to its
 tolerance now answered exactly by the banded paths: decel5 23 -> 4 interior-point
-steps, the default run 4 -> 3). Regenerate it
-only for
-an intended change of behaviour, and say why in the commit::
+steps, the default run 4 -> 3); the closed-form path compiled (its moments and jerk
+summed stage by stage where numpy's dot products sum in BLAS's order) moved
+closed_loop_approach and sine_leader's mpc-qp runs by at most 1.9e-14, every count
+equal. Regenerate it only for an intended change of behaviour, and say why in the
+commit::
 
     python scripts/regression.py --duration 10 --out tests/data/regression_10s.npz
 

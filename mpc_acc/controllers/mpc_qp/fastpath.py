@@ -114,26 +114,50 @@ def terminal_weights(
     return (w_gap * h_last + kg, w_v * h_last + kv, w_a * h_last + ka)
 
 
-def _solve3(A: tuple[float, ...], b: tuple[float, float, float]) -> tuple[float, float, float]:
-    """Solve the 3x3 system ``A x = b`` (``A`` row-major, 9 floats) by Cramer's rule in Python floats.
+def _jerk_coefficients(T: float, Sm2: float, Sm: float, S3: float, sdx: float, S5: float, gap0: float, v0: float,
+                       a0: float, gref: float, vlN: float, alN: float, ws: float, wv: float, wa: float, w_u: float,
+                       c: float) -> tuple[float, float, float]:
+    """``(qa, qb, qc)`` of the optimal jerk ``qa (m^2 + h^2/12) + qb m + qc`` from the grid's moments.
 
-    ``np.linalg.solve`` costs ~6 us of dispatch for a 3x3 system; this ~1 us. The
-    system solved here, ``I + Gamma W / w_u``, has its eigenvalues at 1 plus those
-    of ``Gamma W / w_u`` (positive: ``Gamma``, ``W`` positive semi-definite) and is
-    well conditioned once its rows and columns are scaled by powers of ``T``, a
-    scaling Cramer's rule is insensitive to (measured on the paper's approach with
-    mpc-qp's weights: eigenvalues 5e3..1e7, scaled condition number 3e4).
+    Python floats only (mpc-qp's compiled closed form compiles this very function,
+    :func:`~mpc_acc.controllers.mpc_qp.kernels.closed_form`). The 3x3 system ``(I +
+    Gamma W / w_u) e = e0`` is solved by Cramer's rule: ``np.linalg.solve`` costs ~6
+    us of dispatch for it, this ~1 us. Its eigenvalues are 1 plus those of ``Gamma W
+    / w_u`` (positive: ``Gamma``, ``W`` positive semi-definite), and it is well
+    conditioned once its rows and columns are scaled by powers of ``T``, a scaling
+    Cramer's rule is insensitive to (measured on the paper's approach with mpc-qp's
+    weights: eigenvalues 5e3..1e7, scaled condition number 3e4).
     """
-    a00, a01, a02, a10, a11, a12, a20, a21, a22 = A
-    b0, b1, b2 = b
+    # Gamma = sum_k G_k G_k^T / h_k in closed form: the continuous moments minus the
+    # piecewise-constant corrections (from int over a stage of (T - s)^n ds).
+    T2 = T * T
+    T3 = T2 * T
+    g00 = T3 * T2 / 20.0 - Sm2 - 0.2 * S5
+    g01 = -T2 * T2 / 8.0 + Sm
+    g02 = -T3 / 6.0
+    g11 = T3 / 3.0 - S3
+    g12 = 0.5 * T2
+    # W = M^T diag(ws, wv, wa) M = [[w00, w01, 0], [w01, w11, 0], [0, 0, w22]].
+    w00, w01, w11, w22 = ws, -c * ws, c * c * ws + wv, wa
+    # Terminal deviation of coasting (u = 0).
+    b0, b1, b2 = gap0 + sdx - (v0 * T + 0.5 * a0 * T2) - gref, v0 + a0 * T - vlN, a0 - alN
+    iw = 1.0 / w_u
+    # (I + Gamma W / w_u) e = e0, by Cramer's rule.
+    a00, a01, a02 = 1.0 + (g00 * w00 + g01 * w01) * iw, (g00 * w01 + g01 * w11) * iw, g02 * w22 * iw
+    a10, a11, a12 = (g01 * w00 + g11 * w01) * iw, 1.0 + (g01 * w01 + g11 * w11) * iw, g12 * w22 * iw
+    a20, a21, a22 = (g02 * w00 + g12 * w01) * iw, (g02 * w01 + g12 * w11) * iw, 1.0 + T * w22 * iw
     c00 = a11 * a22 - a12 * a21
     c01 = a12 * a20 - a10 * a22
     c02 = a10 * a21 - a11 * a20
     idet = 1.0 / (a00 * c00 + a01 * c01 + a02 * c02)
-    x0 = (b0 * c00 + b1 * (a02 * a21 - a01 * a22) + b2 * (a01 * a12 - a02 * a11)) * idet
-    x1 = (b0 * c01 + b1 * (a00 * a22 - a02 * a20) + b2 * (a02 * a10 - a00 * a12)) * idet
-    x2 = (b0 * c02 + b1 * (a01 * a20 - a00 * a21) + b2 * (a00 * a11 - a01 * a10)) * idet
-    return x0, x1, x2
+    e_g = (b0 * c00 + b1 * (a02 * a21 - a01 * a22) + b2 * (a01 * a12 - a02 * a11)) * idet
+    e_v = (b0 * c01 + b1 * (a00 * a22 - a02 * a20) + b2 * (a02 * a10 - a00 * a12)) * idet
+    e_a = (b0 * c02 + b1 * (a01 * a20 - a00 * a21) + b2 * (a00 * a11 - a01 * a10)) * idet
+    # u_k = -G_k^T W e / (w_u h_k) = qa (m^2 + h^2/12) + qb m + qc.
+    qa = 0.5 * (w00 * e_g + w01 * e_v) * iw
+    qb = -(w01 * e_g + w11 * e_v) * iw
+    qc = -w22 * e_a * iw
+    return qa, qb, qc
 
 
 def terminal_regulator(
@@ -181,7 +205,7 @@ def terminal_regulator(
 
     Notes
     -----
-    Cost: one 3x3 solve in Python floats, two small matrix products and ~25
+    Cost: one 3x3 solve in Python floats (:func:`_jerk_coefficients`), two small matrix products and ~25
     vectorised numpy operations on arrays of length N (no loop over the stages).
     """
     h = np.asarray(hs, dtype=float)
@@ -209,32 +233,9 @@ def terminal_regulator(
     Y[1] = dxl
     dx = Y[1]
     (Sm2, _), (Sm, _), (S3, sdx), (S5, _) = X.dot(Y.T).tolist()  # moments of h^3/12 (S5: of h^5/144)
-    # Gamma = sum_k G_k G_k^T / h_k in closed form: the continuous moments minus the
-    # piecewise-constant corrections (from int over a stage of (T - s)^n ds).
-    T2 = T * T
-    T3 = T2 * T
-    g00 = T3 * T2 / 20.0 - Sm2 - 0.2 * S5
-    g01 = -T2 * T2 / 8.0 + Sm
-    g02 = -T3 / 6.0
-    g11 = T3 / 3.0 - S3
-    g12 = 0.5 * T2
     ws, wv, wa = weights
     gref, vlN, alN = target
-    # W = M^T diag(ws, wv, wa) M = [[w00, w01, 0], [w01, w11, 0], [0, 0, w22]].
-    w00, w01, w11, w22 = ws, -c * ws, c * c * ws + wv, wa
-    # Terminal deviation of coasting (u = 0).
-    e0 = (gap0 + sdx - (v0 * T + 0.5 * a0 * T2) - gref, v0 + a0 * T - vlN, a0 - alN)
-    iw = 1.0 / w_u
-    # (I + Gamma W / w_u) e = e0.
-    e_g, e_v, e_a = _solve3((
-        1.0 + (g00 * w00 + g01 * w01) * iw, (g00 * w01 + g01 * w11) * iw, g02 * w22 * iw,
-        (g01 * w00 + g11 * w01) * iw, 1.0 + (g01 * w01 + g11 * w11) * iw, g12 * w22 * iw,
-        (g02 * w00 + g12 * w01) * iw, (g02 * w01 + g12 * w11) * iw, 1.0 + T * w22 * iw,
-    ), e0)
-    # u_k = -G_k^T W e / (w_u h_k) = qa (m^2 + h^2/12) + qb m + qc.
-    qa = 0.5 * (w00 * e_g + w01 * e_v) * iw
-    qb = -(w01 * e_g + w11 * e_v) * iw
-    qc = -w22 * e_a * iw
+    qa, qb, qc = _jerk_coefficients(T, Sm2, Sm, S3, sdx, S5, gap0, v0, a0, gref, vlN, alN, ws, wv, wa, w_u, c)
     u = np.array((qa, qb, qc, qa)).dot(X)
     # States by the exact ZOH dynamics, the initial value accumulated in front: the
     # acceleration is linear within a stage, so the speed increment is its trapezoid;

@@ -17,7 +17,10 @@ was most of their cost):
 * :func:`candidates`: the banded path's candidate loop in its fixing form
   (:mod:`~mpc_acc.controllers.mpc_qp.paths.banded`);
 * :func:`soft_search`: the soft banded path's search
-  (:mod:`~mpc_acc.controllers.mpc_qp.paths.banded_soft`).
+  (:mod:`~mpc_acc.controllers.mpc_qp.paths.banded_soft`);
+* :func:`closed_form`: the closed-form path's plan and certificate
+  (:func:`~mpc_acc.controllers.mpc_qp.fastpath.terminal_regulator` and
+  :func:`~mpc_acc.controllers.mpc_qp.certificate.first_violation` in one call).
 
 The band LU with partial pivoting is LAPACK's unblocked ``dgbtf2`` algorithm on
 the same column-major band storage (the same pivots as ``dgbtrf``), with its two
@@ -41,7 +44,10 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["AVAILABLE", "REASONS", "candidates", "kernels", "soft_search", "solve_qp_kernel", "untangle",
+from mpc_acc.controllers.mpc_qp.certificate import LIMITS
+from mpc_acc.controllers.mpc_qp.fastpath import _jerk_coefficients  # compiled here too (kernels())
+
+__all__ = ["AVAILABLE", "REASONS", "candidates", "closed_form", "kernels", "soft_search", "solve_qp_kernel", "untangle",
            "updated_set"]
 
 REASONS = ("converged", "iteration cap", "stalled", "numerical")
@@ -877,6 +883,79 @@ def _soft_search(M: int, kl: int, ku: int, ld: int, base: Any, cons_flat: Any, c
 _KERNELS: SimpleNamespace | None = None
 
 
+def _closed_form(h: Any, tk: Any, gap0: float, v0: float, a0: float, xl: Any, gref: float, vlN: float, alN: float,
+                 ws: float, wv: float, wa: float, w_u: float, c: float, a_lo: Any, a_hi: Any, jl: Any, tg: float,
+                 v_set: float, tol: float, gap: Any, v: Any, a: Any, u: Any) -> int:
+    # fastpath.terminal_regulator into gap, v, a, u, then certificate.first_violation: the index
+    # in LIMITS of the first limit the plan does not meet with margin tol, -1 if none.
+    _regulator(h, tk, gap0, v0, a0, xl, gref, vlN, alN, ws, wv, wa, w_u, c, gap, v, a, u)
+    return _violation(gap, v, a, u, a_lo, a_hi, jl, tg, v_set, tol)
+
+
+def _regulator(h: Any, tk: Any, gap0: float, v0: float, a0: float, xl: Any, gref: float, vlN: float, alN: float,
+               ws: float, wv: float, wa: float, w_u: float, c: float, gap: Any, v: Any, a: Any, u: Any) -> None:
+    # fastpath.terminal_regulator (leader positions xl instead of their differences) into gap,
+    # v, a, u: the same algebra, its moments and the jerk's polynomial summed stage by stage
+    # where numpy's dot products sum in BLAS's order.
+    N = h.size
+    T = tk[N]
+    Sm2 = 0.0
+    Sm = 0.0
+    S3 = 0.0
+    sdx = 0.0
+    S5 = 0.0
+    for k in range(N):
+        hh = 0.5 * h[k]
+        m = (T + hh) - tk[k + 1]
+        x3 = hh * hh / 3.0
+        y0 = x3 * h[k]
+        Sm2 += m * m * y0
+        Sm += m * y0
+        S3 += y0
+        sdx += xl[k + 1] - xl[k]
+        S5 += x3 * y0
+    qa, qb, qc = _jerk_coefficients(T, Sm2, Sm, S3, sdx, S5, gap0, v0, a0, gref, vlN, alN, ws, wv, wa, w_u, c)
+    gap[0] = gap0
+    v[0] = v0
+    a[0] = a0
+    for k in range(N):
+        hk = h[k]
+        hh = 0.5 * hk
+        m = (T + hh) - tk[k + 1]
+        x3 = hh * hh / 3.0
+        uk = qa * (m * m) + qb * m + qc + qa * x3
+        u[k] = uk
+        a[k + 1] = a[k] + uk * hk
+        v[k + 1] = v[k] + (a[k] + a[k + 1]) * hh
+        gap[k + 1] = gap[k] + ((xl[k + 1] - xl[k]) - (v[k] + v[k + 1]) * hh + uk * (x3 * hk))
+
+
+def _violation(gap: Any, v: Any, a: Any, u: Any, a_lo: Any, a_hi: Any, jl: Any, tg: float, v_set: float,
+               tol: float) -> int:
+    # certificate.first_violation on per-stage bounds: the index in LIMITS of the first limit
+    # the plan does not meet with margin tol at a stage end 1..N, -1 if none (NaN meets none).
+    N = u.size
+    for k in range(N):
+        if not (a[k + 1] - a_lo[k] >= tol):
+            return 0
+    for k in range(N):
+        if not (a_hi[k] - a[k + 1] >= tol):
+            return 1
+    for k in range(N):
+        if not (jl[k] - abs(u[k]) >= tol):
+            return 2
+    for k in range(N):
+        if not (v[k + 1] >= tol):
+            return 3
+    for k in range(N):
+        if not (gap[k + 1] - tg * v[k + 1] >= tol):
+            return 4
+    for k in range(N):
+        if not (v_set - v[k + 1] >= tol):
+            return 5
+    return -1
+
+
 def kernels() -> SimpleNamespace:
     """The compiled functions (``band_lu``, ``band_solve``, ``solve``), compiled or loaded on first call."""
     global _KERNELS
@@ -889,12 +968,14 @@ def kernels() -> SimpleNamespace:
         for name in ("_csr_mul", "_swap_rows", "_eliminate", "_band_lu_steps", "_band_lu_from", "_band_lu",
                      "_band_solve", "_ric_factor", "_ric_solve", "_ratio", "_max_abs", "_residuals", "_solve",
                      "_solve_qp", "_rows", "_wrong_signs", "untangle", "_update", "_restart_at", "_guess",
-                     "_candidates", "_soft_search"):
+                     "_candidates", "_soft_search", "_jerk_coefficients", "_regulator", "_violation", "_closed_form"):
             g[name] = jit(g[name])
         _KERNELS = SimpleNamespace(band_lu=g["_band_lu"], band_lu_from=g["_band_lu_from"], band_solve=g["_band_solve"],
                                    ric_factor=g["_ric_factor"], ric_solve=g["_ric_solve"], solve=g["_solve"],
                                    solve_qp=g["_solve_qp"],
-                                   candidates=g["_candidates"], soft_search=g["_soft_search"])
+                                   candidates=g["_candidates"], soft_search=g["_soft_search"],
+                                   closed_form=g["_closed_form"], regulator=g["_regulator"],
+                                   violation=g["_violation"])
     return _KERNELS
 
 
@@ -907,6 +988,18 @@ def solve_qp_kernel(*args: Any) -> tuple[int, str, float, np.ndarray, np.ndarray
     """
     it, code, res, x, w = kernels().solve_qp(*args)
     return int(it), REASONS[int(code)], float(res), x, w
+
+
+def closed_form(*args: Any) -> str | None:
+    """The compiled closed-form plan and its certificate (the plan arrays in the arguments are filled).
+
+    Returns the first limit of :data:`~mpc_acc.controllers.mpc_qp.certificate.LIMITS`
+    the plan does not meet with the margin, or None; the arguments are those of the
+    private ``_closed_form``, assembled by
+    :class:`~mpc_acc.controllers.mpc_qp.paths.closed_form.ClosedFormPath`.
+    """
+    code = int(kernels().closed_form(*args))
+    return None if code < 0 else LIMITS[code]
 
 
 def candidates(*args: Any) -> tuple[int, int, bool]:

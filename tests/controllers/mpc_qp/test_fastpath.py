@@ -159,6 +159,42 @@ def test_random_nonuniform_grid_matches_dense_kkt():
         assert max(errs) < 1e-9, errs
 
 
+def _compiled_regulator(hs, gap0, v0, a0, dxl, target, weights, w_u, c):
+    """The compiled plan (kernels._regulator) on terminal_regulator's arguments."""
+    from mpc_acc.controllers.mpc_qp import kernels
+
+    hs = np.asarray(hs, dtype=float)
+    N = hs.size
+    tk = np.concatenate(([0.0], np.cumsum(hs)))
+    xl = np.concatenate(([0.0], np.cumsum(dxl)))
+    out = [np.empty(N + 1), np.empty(N + 1), np.empty(N + 1), np.empty(N)]
+    kernels.kernels().regulator(hs, tk, gap0, v0, a0, xl, *target, *weights, w_u, c, *out)
+    return out
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_compiled_regulator_is_the_numpy_one(seed):
+    # The closed-form path's compiled plan: the same algebra, its sums stage by stage. Oracles:
+    # the dense KKT solve, and terminal_regulator to rounding, on mpc-qp's grids and on random
+    # non-uniform ones.
+    pytest.importorskip("numba")
+    rng = np.random.default_rng(seed)
+    for N in (1, 7, 50):
+        T = rng.uniform(N * 0.1, 60.0)
+        hs = _grid(N, T) if N > 1 and seed % 2 == 0 else rng.uniform(0.05, 2.0, N)
+        dxl = rng.uniform(0.0, 20.0, N)
+        c = rng.uniform(1.0, 4.0)
+        args = (hs, rng.uniform(10.0, 200.0), rng.uniform(0.0, 35.0), rng.uniform(-2.0, 1.5), dxl,
+                (rng.uniform(5.0, 60.0), rng.uniform(0.0, 30.0), rng.uniform(-1.0, 0.5)),
+                tuple(rng.uniform(0.01, 10.0, 3)), rng.uniform(0.1, 5.0), c)
+        got, ref, dense = _compiled_regulator(*args), terminal_regulator(*args), _dense_kkt(*args)
+        err, err_numpy = (max(_rel(g, r) for g, r in zip(x, dense, strict=True)) for x in (got, ref))
+        # As accurate as numpy's (measured: 3e-15 to 5.5e-11 against numpy's 3e-15 to 1.3e-10; the
+        # moments cancel in Gamma, so the summation order shows at N = 50 on long horizons).
+        assert err < 1e-9 and err <= 10.0 * err_numpy + 1e-13
+        assert max(_rel(g, r) for g, r in zip(got, ref, strict=True)) < 1e-9
+
+
 # ------------------------------------------------------------ (b) mpc-qp itself
 
 APPROACHES = {
@@ -369,6 +405,21 @@ def test_certificate_matches_per_element_oracle(p):
         gap, v, a, u, a_lo, a_hi, jl, tg, v_set = p
         assert np.all(a[1:] >= a_lo) and np.all(a[1:] <= a_hi) and np.all(np.abs(u) <= jl)
         assert np.all(v[1:] >= 0.0) and np.all(gap[1:] - tg * v[1:] >= 0.0) and np.all(v[1:] <= v_set)
+
+
+@settings(max_examples=400, deadline=None)
+@given(plans())
+def test_compiled_certificate_matches_per_element_oracle(p):
+    # The closed-form path's compiled certificate (kernels._violation, per-stage bounds).
+    pytest.importorskip("numba")
+    from mpc_acc.controllers.mpc_qp import kernels
+
+    gap, v, a, u, a_lo, a_hi, jl, tg, v_set = p
+    N = u.size
+    lo, hi, j = (np.broadcast_to(np.asarray(x, dtype=float), (N,)).copy() for x in (a_lo, a_hi, jl))
+    code = kernels.kernels().violation(gap, v, a, u, lo, hi, j, tg, v_set, TOL)
+    want = _oracle(*p, TOL)
+    assert (None if code < 0 else LIMITS[code]) == want
 
 
 def test_certificate_rejects_nan_and_ignores_initial_state():
