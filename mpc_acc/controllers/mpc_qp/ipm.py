@@ -383,7 +383,7 @@ class BandedIpm:
         self._dyn_ok = False
         self._band_key: FloatArray | None = None
         self._band: FloatArray = np.zeros((0, 0))  # built by _band_base when the band LU first runs
-        self._no_band = np.zeros(1)  # the compiled Riccati iterations' stand-in for the band storage
+        self._unused = np.zeros(1)  # the kernel's stand-in for an array it does not read (see solve)
         self._ab = np.zeros(self.shape, order="F")
         self._abf = self._ab.reshape(-1, order="F")  # a view (column-major)
         self._ric = _RiccatiMaps(L, self.pairs, self._E, self._E_src)
@@ -504,12 +504,15 @@ class BandedIpm:
             rm = self._ric
             ric = self.riccati and self._dynamics_ok(Ax)
             is_warm = warm is not None
-            xw, yw = (warm[0], warm[1]) if warm is not None else (self._no_band, self._no_band)
+            # Without a warm start, and for the band storage in the Riccati iterations, the kernel
+            # reads nothing: a stand-in.
+            xw, yw = ((np.ascontiguousarray(warm[0], dtype=float), np.ascontiguousarray(warm[1], dtype=float))
+                      if warm is not None else (self._unused, self._unused))
             floor = WARM_FLOOR if is_warm else COLD_FLOOR
 
             def run(ric: bool, cap: int) -> tuple[int, str, float, FloatArray, FloatArray]:
                 return kernels.solve_qp_kernel(
-                    self.M, kl, ku, self.shape[0], self._no_band if ric else self._band_base(Ax).reshape(-1, order="F"),
+                    self.M, kl, ku, self.shape[0], self._unused if ric else self._band_base(Ax).reshape(-1, order="F"),
                     self._flat_h, Hp, G.indptr, G.indices, G.data, S.indptr, S.indices, S.data, St.indptr,
                     St.indices, St.data, Pf.indptr, Pf.indices, Pv, E.indptr, E.indices, self._E_src, Et.indptr,
                     Et.indices, self._Et_src, Ax, q, lb, ub, eq, sd.lower, sd.upper, sd.row, sd.sign, var_pos,
@@ -530,8 +533,7 @@ class BandedIpm:
                     it_k += it2
             if by_clock and reason_k == "iteration cap":
                 reason_k = "deadline"
-            ok = reason_k == "converged" and math.isfinite(float(x.sum()))
-            return IpmResult(x, w, it_k, ok, reason_k if ok or reason_k != "converged" else "numerical", res_k)
+            return _finished(x, w, it_k, reason_k, res_k)
 
         h = np.concatenate([lb[sd.lower], -ub[sd.upper]])
         b = lb[eq]
@@ -651,11 +653,10 @@ class BandedIpm:
 
     def _result(self, sd: _Sides, x: FloatArray, y: FloatArray, z: FloatArray, it: int, reason: str,
                 res: float) -> IpmResult:
-        """The result, with the dual in OSQP's convention (a converged but non-finite point is "numerical")."""
+        """The numpy loop's result, with the dual in OSQP's convention."""
         w = np.asarray(np.bincount(sd.row, weights=-sd.sign * z, minlength=self.m), dtype=np.float64)
         w[self.eq] = y
-        ok = reason == "converged" and math.isfinite(float(x.sum()))
-        return IpmResult(x, w, it, ok, reason if ok or reason != "converged" else "numerical", res)
+        return _finished(x, w, it, reason, res)
 
     def calibrate(self, Px: FloatArray, Ax: FloatArray, q: FloatArray, lb: FloatArray, ub: FloatArray,
                   repeats: int = 7, margin: float = 1.25) -> float:
@@ -690,6 +691,12 @@ class BandedIpm:
         self.iter_cost_s = cost
         self.iter_cost_band_s = max(self.iter_cost_band_s, cost)
         return self.iter_cost_s
+
+
+def _finished(x: FloatArray, w: FloatArray, it: int, reason: str, res: float) -> IpmResult:
+    """A solve's result (primal ``x``, dual ``w`` in OSQP's convention); converged but not finite: "numerical"."""
+    ok = reason == "converged" and math.isfinite(float(x.sum()))
+    return IpmResult(x, w, it, ok, reason if ok or reason != "converged" else "numerical", res)
 
 
 def _step(v: FloatArray, dv: FloatArray, cap: float = 1.0) -> float:
