@@ -114,9 +114,10 @@ class RealTime(Options):
         "numerical trouble: the badly scaled QPs of horizons under ~1.5 s) to OSQP with what is left of the "
         "budget; off: such a step commands the certified fallback [-]")
     ipm_compiled: bool = option(
-        True, doc="run the interior point's iterations and the banded path's candidates in their compiled "
-        "kernels (numba; the interior point about 3x faster than numpy at N = 50, a banded candidate about "
-        "3x, the same iterates to rounding); off, or without numba: in numpy [-]")
+        True, doc="run the interior point's iterations, the banded paths' candidates and the closed-form plan "
+        "in their compiled kernels (numba; the interior point about 3x faster than numpy at N = 50, a banded "
+        "candidate about 3x, the closed form about 3.5x, the same results to rounding); off, or without numba: "
+        "in numpy [-]")
     ipm_riccati: bool = option(
         True, doc="in the compiled kernel, factorise the Newton system by a Riccati recursion over the stages "
         "(the slacks eliminated per stage: 3 states, 1 input) instead of the band LU: the same iterates to "
