@@ -78,9 +78,11 @@ class ClosedFormPath:
         lb, ub = step.lower, step.upper
         if self.compiled:
             gap, v, a, u = np.empty(N + 1), np.empty(N + 1), np.empty(N + 1), np.empty(N)
-            if kernels.closed_form(hs, step.tk, step.gap0, step.v0, step.a0, xl, *target, *w, o.w_u, c,
-                                   lb[self._acc], ub[self._acc], ub[self._jerk], step.tg_plan, step.v_set,
-                                   CLOSED_FORM_TOL, gap, v, a, u) is not None:
+            # Python floats throughout, so that an int from a problem file cannot make numba compile
+            # another specialisation inside the loop.
+            if kernels.closed_form(hs, step.tk, float(step.gap0), float(step.v0), float(step.a0), xl, *target, *w,
+                                   float(o.w_u), float(c), lb[self._acc], ub[self._acc], ub[self._jerk],
+                                   float(step.tg_plan), float(step.v_set), CLOSED_FORM_TOL, gap, v, a, u) is not None:
                 return None
             return gap, v, a, u
         gap, v, a, u = terminal_regulator(hs, step.gap0, step.v0, step.a0, xl[1:] - xl[:-1], target, w, o.w_u, c,
