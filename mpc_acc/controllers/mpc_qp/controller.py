@@ -240,13 +240,14 @@ class MpcQpController(Controller):
             if o.banded and o.parametric and self._jl_const:
                 parametric = self.paths["parametric"] = ParametricPath(self._data, self._memory, banded,
                                                                         o.leader_accel_time)
-            typical = self._typical_step(config, o, tg_plan)
-            if o.fast_path:
+            # A typical QP to compile or load the kernels on now, not in the loop's first steps.
+            typical = self._typical_step(config, o, tg_plan) if o.fast_path or o.banded else None
+            if o.fast_path and typical is not None:
                 closed = self.paths["closed_form"] = ClosedFormPath(self._data, self._memory, compiled=o.ipm_compiled)
-                closed.warm_up(typical)  # compile or load its kernel now, not in the loop's first approach step
-            if o.banded:
+                closed.warm_up(typical)
+            if o.banded and typical is not None:
                 self.paths["banded"] = banded
-                banded.warm_up(typical)  # compile or load the kernels now, not in the loop's first steps
+                banded.warm_up(typical)
                 if o.banded_soft:
                     soft_path = BandedSoftPath(self._data, self._memory, o.banded_iter, banded,
                                                compiled=o.ipm_compiled)

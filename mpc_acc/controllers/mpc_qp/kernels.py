@@ -957,7 +957,12 @@ def _violation(gap: Any, v: Any, a: Any, u: Any, a_lo: Any, a_hi: Any, jl: Any, 
 
 
 def kernels() -> SimpleNamespace:
-    """The compiled functions (``band_lu``, ``band_solve``, ``solve``), compiled or loaded on first call."""
+    """The compiled functions, compiled or loaded on first call.
+
+    The callers' (``solve_qp``, ``candidates``, ``soft_search``, ``closed_form``) and
+    parts the tests check (``band_lu``, ``band_lu_from``, ``band_solve``, ``ric_factor``,
+    ``ric_solve``, ``regulator``, ``violation``).
+    """
     global _KERNELS
     if _KERNELS is None:
         import numba
@@ -970,12 +975,11 @@ def kernels() -> SimpleNamespace:
                      "_solve_qp", "_rows", "_wrong_signs", "untangle", "_update", "_restart_at", "_guess",
                      "_candidates", "_soft_search", "_jerk_coefficients", "_regulator", "_violation", "_closed_form"):
             g[name] = jit(g[name])
-        _KERNELS = SimpleNamespace(band_lu=g["_band_lu"], band_lu_from=g["_band_lu_from"], band_solve=g["_band_solve"],
-                                   ric_factor=g["_ric_factor"], ric_solve=g["_ric_solve"], solve=g["_solve"],
-                                   solve_qp=g["_solve_qp"],
-                                   candidates=g["_candidates"], soft_search=g["_soft_search"],
-                                   closed_form=g["_closed_form"], regulator=g["_regulator"],
-                                   violation=g["_violation"])
+        _KERNELS = SimpleNamespace(solve_qp=g["_solve_qp"], candidates=g["_candidates"],
+                                   soft_search=g["_soft_search"], closed_form=g["_closed_form"],
+                                   band_lu=g["_band_lu"], band_lu_from=g["_band_lu_from"], band_solve=g["_band_solve"],
+                                   ric_factor=g["_ric_factor"], ric_solve=g["_ric_solve"],
+                                   regulator=g["_regulator"], violation=g["_violation"])
     return _KERNELS
 
 
