@@ -65,7 +65,7 @@ if replays > 0 and seen:
                 t0 = time.perf_counter()
                 cmd = c.step(obs)
                 T[r, i] = time.perf_counter() - t0
-                c.idle()
+                c.idle(cmd)
                 jerks.append(cmd.jerk)
         finally:
             gc.enable()

@@ -171,7 +171,7 @@ def simulate(
             plant.apply(cmd, dt)
             # The command is out: the controller's work for later steps (controllers.base.Controller.idle).
             t1 = time.perf_counter()
-            ctrl.idle()
+            ctrl.idle(cmd)
             idle_c.append(time.perf_counter() - t1)
             jerk = cmd.jerk
             if jerk is not None:

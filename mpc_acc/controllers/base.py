@@ -190,10 +190,16 @@ class Controller(ABC):
     def step(self, obs: Observation) -> Command:
         """The command for the step that starts at ``obs.t``; never NaN."""
 
-    def idle(self) -> None:  # noqa: B027 - a hook: most controllers have nothing to do
+    def idle(self, sent: Command | None = None) -> None:  # noqa: B027 - a hook: most controllers have nothing to do
         """Work for later steps that can wait until the command is out (none by default).
 
         A loop calls it after each step, once the command is sent; a controller
-        that does something here (mpc-qp builds its parametric maps) gives the same
-        commands whether or not it is called.
+        that does something here (mpc-qp builds its parametric maps and prepares the
+        next step's solve) gives commands that are correct whether or not it is called.
+
+        Parameters
+        ----------
+        sent : Command, optional
+            The command that went out, when the loop knows it (a wrapper such as the
+            safety shield may have replaced this controller's own); wrappers pass it on.
         """

@@ -45,7 +45,8 @@ from mpc_acc.limits import LimitProfile
 __all__ = ["LagCompensation", "lag_jerk_margin", "lagged_limits"]
 
 _FORWARDED = frozenset({"failures", "fallbacks", "deadline_misses", "clipped", "overrides", "emergencies",
-                        "bad_observations", "held_steps", "cheap_hits", "exact_checks", "nan_commands"})
+                        "bad_observations", "held_steps", "cheap_hits", "exact_checks", "nan_commands",
+                        "prepared", "prepare_failures"})
 """The inner controller's counters (the shield's and the solver's) read through the wrapper."""
 
 
@@ -155,9 +156,9 @@ class LagCompensation(Controller):
         self._last_v = 0.0
         self.inner.reset(self.model_observation(obs))
 
-    def idle(self) -> None:
-        """The inner controller's work between steps."""
-        self.inner.idle()
+    def idle(self, sent: Command | None = None) -> None:
+        """The inner controller's work between steps (``sent``: the command that went out)."""
+        self.inner.idle(sent)
 
     def step(self, obs: Observation) -> Command:
         """The inner controller's command for the model state, capped near standstill."""

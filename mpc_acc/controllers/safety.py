@@ -272,6 +272,16 @@ class SafetyShield(Controller):
         return int(getattr(self.inner, "deadline_misses", 0))
 
     @property
+    def prepared(self) -> int:
+        """The inner controller's steps prepared between steps (mpc-qp's ``prepare``)."""
+        return int(getattr(self.inner, "prepared", 0))
+
+    @property
+    def prepare_failures(self) -> int:
+        """The inner controller's preparations that found no answer."""
+        return int(getattr(self.inner, "prepare_failures", 0))
+
+    @property
     def fallbacks(self) -> int:
         """The inner controller's fallbacks, plus the shield's replacements of non-finite commands."""
         return int(getattr(self.inner, "fallbacks", 0)) + self.nan_commands
@@ -375,9 +385,9 @@ class SafetyShield(Controller):
         self._last_va = (v, a)
         return obs
 
-    def idle(self) -> None:
-        """The inner controller's work between steps."""
-        self.inner.idle()
+    def idle(self, sent: Command | None = None) -> None:
+        """The inner controller's work between steps (``sent``: the command that went out)."""
+        self.inner.idle(sent)
 
     def step(self, obs: Observation) -> Command:
         """The inner command if it keeps the state safe, else the braking law (or emergency braking)."""

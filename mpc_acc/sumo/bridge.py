@@ -191,7 +191,7 @@ class _Loop:
                 elapsed = time.perf_counter() - t0
                 veh.plant.apply(cmd, dt)
                 t1 = time.perf_counter()
-                veh.ctrl.idle()  # its work for later steps, the command out (in t_ctrl, not step_time)
+                veh.ctrl.idle(cmd)  # its work for later steps, the command out (in t_ctrl, not step_time)
                 t_ctrl += elapsed + time.perf_counter() - t1
                 if cmd.jerk is not None:
                     jerk, acmd = cmd.jerk, veh.a + cmd.jerk * dt

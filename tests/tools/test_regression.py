@@ -22,7 +22,12 @@ tolerance now answered exactly by the banded paths: decel5 23 -> 4 interior-poin
 steps, the default run 4 -> 3); the closed-form path compiled (its moments and jerk
 summed stage by stage where numpy's dot products sum in BLAS's order) moved
 closed_loop_approach and sine_leader's mpc-qp runs by at most 1.9e-14, every count
-equal. Regenerate it only for an intended change of behaviour, and say why in the
+equal; the preparation of the next step between steps (issue 12, ``prepare``: each step
+starts from the answer to its predicted QP) moved 16 mpc-qp runs, udds and us06 (also at
+dt = 0.2) by at most 1.5e-7 (steps the interior point answered to its tolerance now
+answered exactly: 2 -> 0, 1 -> 0 and 3 -> 1 interior-point steps), the others by at most
+3e-10 (leader_brake at 5 m/s^2: 4 -> 2 interior-point steps) or rounding (5e-13), with
+more parametric answers and fewer banded ones. Regenerate it only for an intended change of behaviour, and say why in the
 commit::
 
     python scripts/regression.py --duration 10 --out tests/data/regression_10s.npz

@@ -9,6 +9,7 @@ and the remaining time shrinks; with ``replan`` it is recomputed every step::
     eng = Engagement(p=2.367, t_max=60.0, engage_dv=0.5)
     t_rem = eng.update(obs.t, obs.v - obs.v_l, obs.gap - S_eq)   # 0: no approach (regulate)
     eng.t_arrival                                                 # planned arrival [s] or None
+    eng.peek(t1, dv1, L1)                                         # update's answer, nothing changed
     eng.reset()                                                   # no leader: forget it
 
 The laws differ in the details, each an explicit parameter (their results are
@@ -101,6 +102,14 @@ class Engagement:
         """``max(0, t_arrival - t)`` [s], 0 without an approach (no update)."""
         t_arr = self.t_arrival
         return max(0.0, t_arr - t) if t_arr is not None else 0.0
+
+    def peek(self, t: float, dv: float, L: float) -> float:
+        """What :meth:`update` would return at ``t``, leaving the arrival as it is."""
+        kept = self.t_arrival
+        try:
+            return self.update(t, dv, L)
+        finally:
+            self.t_arrival = kept
 
     def update(self, t: float, dv: float, L: float) -> float:
         """Apply the rule at time ``t`` and return the remaining time to the arrival [s].

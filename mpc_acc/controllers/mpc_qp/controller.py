@@ -67,6 +67,16 @@ Time budget
     OSQP gets the rest as its time limit. A solve that cannot finish in time is a
     deadline miss (:attr:`MpcQpController.deadline_misses`) and the step falls back.
 
+Preparation
+    With ``prepare`` (the default) :meth:`MpcQpController.idle`, called by the
+    loop once the command is out, solves the QP of the next observation as the
+    planning model predicts it (the follower's triple integrator under the jerk
+    that went out, the leader's constant-acceleration prediction) and leaves that
+    answer as the next step's warm start and active-set guess (the idea of
+    advanced-step MPC: the work moves out of the time between observation and
+    command). The next step still solves its own QP and accepts only its optimum;
+    a prediction that missed only costs that step the candidates it tries.
+
 Fallback
     When the solver fails, raises or returns non-finite values the command
     comes from the previous plan shifted by the elapsed time (if it is less
@@ -105,7 +115,7 @@ from mpc_acc.controllers.common.commands import braking_jerk, clip_jerk
 from mpc_acc.controllers.common.engagement import Engagement
 from mpc_acc.controllers.common.horizon import reaching_time
 from mpc_acc.controllers.common.memory import LeaderMemory, LeaderStatus
-from mpc_acc.controllers.common.prediction import leader_prediction
+from mpc_acc.controllers.common.prediction import leader_prediction, leader_state
 from mpc_acc.controllers.mpc_qp.chain import SolveChain
 from mpc_acc.controllers.mpc_qp.data import StepData
 from mpc_acc.controllers.mpc_qp.layout import QpLayout
@@ -133,6 +143,10 @@ _DEADLINE = SolveStatus.DEADLINE
 
 SOLVE_SHARE = 0.8
 """Share of the step budget the solve chain may use (the rest: the command, the shield, the loop)."""
+
+PATH_COUNTERS = ("hits", "iterations", "polished", "handed_over", "cycles", "factorisations", "builds",
+                 "matrix_updates")
+"""The paths' counters that describe the steps' solves (a preparation's are not counted)."""
 
 CALIBRATION_OBSERVATION = (0.0, 20.0, 0.0, 40.0, 20.0, 0.0)
 """``(t, v, a, gap, v_l, a_l)`` of the QP the interior point's iteration cost is measured on."""
@@ -200,6 +214,11 @@ class MpcQpController(Controller):
         Steps on which the solver failed (status, exception, non-finite).
     deadline_misses : int
         Steps whose solve could not end within the time budget (``step_budget``).
+    prepared : int
+        Next steps prepared by :meth:`idle` (``prepare``); their solves are not in the
+        paths' counters.
+    prepare_failures : int
+        Preparations that found no answer (the next step then starts from the last one).
     fallbacks : int
         Steps whose command came from a fallback.
     paths : dict of str to SolvePath
@@ -272,6 +291,10 @@ class MpcQpController(Controller):
         self._chain = SolveChain(list(self.paths.values()), parametric)
         # The solve chain's share of the step budget (none without a budget, or for a qpsolvers backend).
         self._solve_budget = SOLVE_SHARE * o.step_budget * config.dt if direct and o.step_budget > 0.0 else math.inf
+        self._counters = [(path, name) for path in self.paths.values() for name in PATH_COUNTERS
+                          if hasattr(path, name)]
+        self.prepared = 0
+        self.prepare_failures = 0
         self._leader = LeaderMemory(o.hold_steps, config.detection_range, config.dt)
         self._engagement = Engagement(config.p, o.t_arrival_max, o.reengage_dv, replan=config.arrival == "replan",
                                       remaining="arrival")
@@ -366,6 +389,8 @@ class MpcQpController(Controller):
         self._last_plan_step = 0
         self._step_no = 0
         self._leader.reset()
+        # What idle() predicts the next observation from: (t, v, a, gap, v_l, a_l, leader, v_set, jerk).
+        self._next: tuple[float, float, float, float, float, float, bool, float, float] | None = None
 
     def reset(self, obs: Observation) -> None:
         """Start a new run from the first observation (counters start again at zero)."""
@@ -374,6 +399,8 @@ class MpcQpController(Controller):
         self.failures = 0
         self.fallbacks = 0
         self.deadline_misses = 0
+        self.prepared = 0
+        self.prepare_failures = 0
 
     def _reaching_time(self, v: float, gap: float, v_l: float) -> float:
         """``p L / dv`` capped at ``t_arrival_max``, or 0 when undefined (dv <= 0 or L <= 0)."""
@@ -404,15 +431,65 @@ class MpcQpController(Controller):
         return self._plan(obs.t, obs.v, obs.a, obs.gap, obs.v_l, obs.a_l, leader, t_rem or 0.0,
                           self.config.v_set, None)
 
-    def idle(self) -> None:
-        """Between steps: build the parametric map the last step's banded answer teaches.
+    def idle(self, sent: Command | None = None) -> None:
+        """Between steps: learn from the last step and prepare the next one.
 
-        The map serves later steps only, so its cost (a banded solve of nine
-        right-hand sides, 0.2-0.5 ms at N = 50, on a few % of the steps) need not
-        delay the command: a loop calls this after sending it. Without the call the
-        next step builds it first (the same plans either way).
+        Builds the parametric map the last step's banded answer teaches (a banded
+        solve of nine right-hand sides, 0.2-0.5 ms at N = 50, on a few % of the
+        steps); without the call the next step builds it first. With ``prepare`` it
+        then solves the QP of the next observation as the planning model predicts
+        it, under the jerk of ``sent`` (the command that went out; this
+        controller's own when None or not a jerk), with the step's time budget,
+        and learns from that answer too: the next step starts from it. Each step
+        still accepts only its own QP's optimum, so the plans are the QP's optima
+        with or without the call.
+
+        Parameters
+        ----------
+        sent : Command, optional
+            The command that went out (the safety shield may have replaced this
+            controller's).
         """
         self._chain.learn()
+        nxt, self._next = self._next, None
+        if nxt is not None and self.options.prepare:
+            self._prepare(nxt, sent)
+            self._chain.learn()
+
+    def _prepare(self, nxt: tuple[float, float, float, float, float, float, bool, float, float],
+                 sent: Command | None) -> None:
+        """Solve the QP of the predicted next observation (the paths' counters left as they were)."""
+        t, v, a, gap, v_l, a_l, leader, v_set, jerk = nxt
+        if sent is not None and sent.jerk is not None and math.isfinite(sent.jerk):
+            jerk = sent.jerk
+        dt = self.config.dt
+        t1 = t + dt
+        # The first stage of the plan: the exact zero-order hold of the triple integrator.
+        v1 = v + a * dt + 0.5 * jerk * dt * dt
+        a1 = a + jerk * dt
+        dx = v * dt + 0.5 * a * dt * dt + jerk * dt**3 / 6.0
+        if v1 < 0.0:  # the plant stops inside the step and holds
+            v1, a1, dx = 0.0, max(a1, 0.0), max(dx, 0.0)
+        t_rem = 0.0
+        if leader:
+            dx_l, v_l1, a_l1 = leader_state(v_l, a_l, dt, self.options.leader_accel_time)
+            gap, v_l, a_l = gap + dx_l - dx, v_l1, a_l1
+            t_rem = self._engagement.peek(t1, v1 - v_l, gap - self._hw(v_l, v_l))
+        prev = self._last_plan if self._last_plan is not None and self._last_plan.ok else None
+        kept = [(path, name, getattr(path, name)) for path, name in self._counters]
+        self._data.deadline = time.perf_counter() + self._solve_budget
+        try:
+            ok = self._plan(t1, v1, a1, gap, v_l, a_l, leader, t_rem, v_set, prev).ok
+        except Exception:  # the next step solves its own QP anyway: only the guess is lost
+            ok = False
+        finally:
+            self._data.deadline = math.inf
+            for path, name, value in kept:
+                setattr(path, name, value)
+        if ok:
+            self.prepared += 1
+        else:
+            self.prepare_failures += 1
 
     def _plan(self, t0: float, v0: float, a0: float, gap0: float, v_l: float, a_l: float,
               leader: bool, t_rem: float, v_set: float, prev: Plan | None) -> Plan:
@@ -493,16 +570,20 @@ class MpcQpController(Controller):
             self._last_plan, self._last_plan_step = plan, self._step_no
             mode = "follow" if leader else "cruise"
             info["mode"] = mode
-            return _command(self._clip(float(plan.jerk[0]), v_now, a_now), mode, True, info)
+            jerk = self._clip(float(plan.jerk[0]), v_now, a_now)
+            self._next = (obs.t, v_now, a_now, gap, v_l, a_l, leader, v_set, jerk)  # a plan: v, a finite
+            return _command(jerk, mode, True, info)
 
         if plan is not None and plan.status == _DEADLINE:
             self.deadline_misses += 1  # in time, but no optimum: not a solver failure
         else:
             self.failures += 1
         self.fallbacks += 1
-        jerk = self._fallback(obs.t, v_now, a_now, gap if leader else math.inf, v_l)
+        jerk = self._clip(self._fallback(obs.t, v_now, a_now, gap if leader else math.inf, v_l), v_now, a_now)
         info["mode"] = "fallback"
-        return _command(self._clip(jerk, v_now, a_now), "fallback", False, info)
+        self._next = (obs.t, v_now, a_now, gap, v_l, a_l, leader, v_set, jerk) if v0 is not None and a0 is not None \
+            else None
+        return _command(jerk, "fallback", False, info)
 
     def _fallback(self, t: float, v: float, a: float, gap: float, v_l: float) -> float:
         """Previous plan shifted, else the bounded braking law."""

@@ -104,6 +104,11 @@ class RealTime(Options):
         0.2, lo=0.0, hi=1.0, doc="time budget of a step as a fraction of dt: a solve that cannot finish within "
         "it (the interior point's iteration cap is sized from its measured per-iteration cost; OSQP gets it as "
         "its time limit) is a deadline miss and the step commands the certified fallback; 0: no budget [-]")
+    prepare: bool = option(
+        True, doc="between steps (idle(), once the command is out) solve the QP of the next observation as the "
+        "plant model predicts it under the command sent, so that the next step starts from that answer's "
+        "active set and warm start: on us06 the steps that reach the interior point go from 94 to ~40 of "
+        "6,000 (the idle time is one more solve a step); off: each step starts from the last answer")
     ipm_max_iter: int = option(
         100, lo=1, doc="iteration cap of the banded interior point (solver 'ipm'), with the time budget's cap; "
         "it converges in 5-16 iterations warm-started, 9-30 cold, up to 41 on the hardest QPs of 2000 "

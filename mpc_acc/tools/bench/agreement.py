@@ -136,10 +136,10 @@ class ShadowedController(Controller):
         self.ref_jerk: list[float] = []
         self.fallback: list[bool] = []
 
-    def idle(self) -> None:
-        """Both controllers' work between steps."""
-        self.primary.idle()
-        self.reference.idle()
+    def idle(self, sent: Command | None = None) -> None:
+        """Both controllers' work between steps (``sent``: the command that went out)."""
+        self.primary.idle(sent)
+        self.reference.idle(sent)
 
     def reset(self, obs: Observation) -> None:
         """Reset both controllers."""

@@ -221,7 +221,10 @@ def test_a_cycle_of_updates_ends_the_step_in_both_loops():
     for compiled in (True, False):
         sc = load_scenario(shipped_path("us06"), ["simulation.duration=114", "simulation.dt=0.05",
                                                   "controller.options.step_budget=0",
-                                                  "controller.options.banded_iter=30"])
+                                                  "controller.options.banded_iter=30",
+                                                  # the steps' own guesses, as measured (the prepared
+                                                  # ones start closer and cycle in no step counted)
+                                                  "controller.options.prepare=false"])
         ctrl = MpcQpController(sc.config)
         banded = ctrl.paths["banded"]
         banded.compiled = compiled and banded.compiled

@@ -326,7 +326,8 @@ def test_riccati_hands_a_solve_it_loses_to_the_band_lu():
         sc = random_case(np.random.default_rng(844), PROFILES["jis-d0801"], duration=20.0, controller="mpc-qp",
                          lag=0.5)
         cfg = sc.config_for("mpc-qp")
-        cfg = replace(cfg, options={**cfg.options, "step_budget": 0.0, "ipm_riccati": riccati})
+        # (prepare off: the step as measured, reached from the last step's answer)
+        cfg = replace(cfg, options={**cfg.options, "step_budget": 0.0, "ipm_riccati": riccati, "prepare": False})
         ctrl = make_controller("mpc-qp", cfg)
         inner = ctrl
         while not hasattr(inner, "paths"):

@@ -188,7 +188,10 @@ def test_parametric_path_does_not_change_closed_loop(scenario):
     # Whole runs with and without the parametric path: the map is the banded solve in
     # another order of operations, so the runs must agree to rounding (not solver
     # tolerance), with the map answering a good share of the steps; stop_and_go also
-    # exercises the capped-acceleration regime of an accelerating leader.
+    # exercises the capped-acceleration regime of an accelerating leader. (Without the
+    # preparation, whose answers would start the two runs' steps from other guesses: an
+    # interior-point answer in one and an exact one in the other differ by the interior
+    # point's tolerance.)
     from mpc_acc.closedloop.scenario import load_scenario
     from mpc_acc.closedloop.simulation import simulate
 
@@ -196,7 +199,8 @@ def test_parametric_path_does_not_change_closed_loop(scenario):
     runs = {}
     regimes: list[int] = []
     for on in (1, 0):
-        cfg = replace(sc.config, options={**sc.config.options, "parametric": on, "t_arrival_max": 0.0})
+        cfg = replace(sc.config, options={**sc.config.options, "parametric": on, "t_arrival_max": 0.0,
+                                          "prepare": False})
         ctrl = MpcQpController(cfg)
         if on:
             path = ctrl.paths["parametric"]
@@ -234,12 +238,15 @@ def test_equality_residual_bound_is_enforced():
 def test_maps_built_between_steps_give_the_same_plans(scenario):
     # The map a banded answer teaches is built by idle(), after the command; a loop that never
     # calls idle() gets it built at the start of the next step instead: the same commands, the
-    # same maps and path counts, and idle() then finds nothing left to build.
+    # same maps and path counts, and idle() then finds nothing left to build. (Without the
+    # preparation, which idle() also does: it changes the steps' starting guesses, see
+    # test_prepare.py.)
     from mpc_acc.closedloop.scenario import load_scenario
     from mpc_acc.closedloop.simulation import simulate
     from mpc_acc.controllers import make_controller
 
-    sc = load_scenario(shipped_path(scenario), ["simulation.duration=60", "controller.options.step_budget=0"])
+    sc = load_scenario(shipped_path(scenario), ["simulation.duration=60", "controller.options.step_budget=0",
+                                                "controller.options.prepare=false"])
     runs = []
     for call_idle in (True, False):
         ctrl = make_controller("mpc-qp", sc.config_for("mpc-qp"))
@@ -253,15 +260,15 @@ def test_maps_built_between_steps_give_the_same_plans(scenario):
             built.append((where["idle"], did))
             return did
 
-        def idling(idle=idle, where=where):
+        def idling(sent=None, idle=idle, where=where):
             where["idle"] = True
-            idle()
+            idle(sent)
             where["idle"] = False
 
         inner._chain.learn = counting
         inner.idle = idling
         if not call_idle:
-            ctrl.idle = lambda: None  # the loop's idle() does nothing: the next step catches up
+            ctrl.idle = lambda sent=None: None  # the loop's idle() does nothing: the next step catches up
         runs.append((simulate(sc, ctrl), inner, built))
     (a, ca, ba), (b, cb, bb) = runs
     np.testing.assert_array_equal(a.jerk_cmd, b.jerk_cmd)

@@ -112,9 +112,11 @@ class IpmPath:
         """The interior point's answer (solved, or not: this path is the last)."""
         t0 = time.perf_counter()
         mem = self._memory
-        # Warm only from the last step's solution (advanced by one stage): an older one starts
-        # the method farther off than its cold start (measured: 15 iterations against 12).
-        fresh = mem.primal is not None and abs(step.t0 - mem.t0 - step.dt) < 1e-6 * step.dt
+        # Warm only from the last step's solution (advanced by one stage) or from the answer
+        # prepared for this step's time (as it is): an older one starts the method farther
+        # off than its cold start (measured: 15 iterations against 12).
+        lag = step.t0 - mem.t0
+        fresh = mem.primal is not None and (abs(lag - step.dt) < 1e-6 * step.dt or abs(lag) < 1e-6 * step.dt)
         warm = mem.warm_start(step) if fresh else None
         deadline = step.deadline
         cap = self.cap(deadline)

@@ -1,0 +1,148 @@
+"""mpc-qp's preparation of the next step between steps (``prepare``, MpcQpController.idle).
+
+Oracles: the simulator's plant (the observation the preparation predicts is the one
+that comes, where the leader keeps its acceleration over the step), the same runs
+without the preparation (every step answers its own QP's optimum either way, so the
+commands agree to the solvers' tolerance), and each step's status (the paths' counters
+count the steps' answers only).
+"""
+
+from __future__ import annotations
+
+import math
+from collections import Counter
+
+import numpy as np
+import pytest
+
+from mpc_acc.catalog import shipped_path
+from mpc_acc.closedloop.scenario import load_scenario
+from mpc_acc.closedloop.simulation import simulate
+from mpc_acc.controllers import make_controller
+from mpc_acc.controllers.mpc_qp.solution import SolveStatus
+
+
+def _run(scenario, *overrides, prepare=True):
+    # No time budget: which path answers a step must not depend on the machine's load.
+    sc = load_scenario(shipped_path(scenario), ["controller.options.step_budget=0",
+                                                f"controller.options.prepare={str(prepare).lower()}",
+                                                *overrides])
+    ctrl = make_controller("mpc-qp", sc.config_for("mpc-qp"))
+    inner = ctrl.inner
+    statuses = []
+    step = inner.step
+
+    def recording(obs, step=step):
+        cmd = step(obs)
+        statuses.append(cmd.info["status"])
+        return cmd
+
+    inner.step = recording
+    return simulate(sc, ctrl), inner, statuses
+
+
+@pytest.mark.parametrize("scenario,overrides", [("us06", ("simulation.duration=150",)),
+                                                ("leader_brake", ("leader.decel=5",))])
+def test_prepared_runs_are_the_same_runs_with_fewer_interior_point_steps(scenario, overrides):
+    # With and without the preparation each step answers its own QP's optimum: the closed loops
+    # agree to the interior point's tolerance (steps it answered in one run are answered exactly
+    # in the other), and the steps that reach the interior point are fewer (us06's first 150 s:
+    # 22 -> 8; leader_brake at 5 m/s^2: 4 -> 2).
+    on, c_on, s_on = _run(scenario, *overrides, prepare=True)
+    off, c_off, s_off = _run(scenario, *overrides, prepare=False)
+    assert c_on.prepared == len(s_on) and c_off.prepared == 0 and c_on.prepare_failures == 0
+    assert c_on.failures == c_off.failures == 0
+    np.testing.assert_allclose(on.jerk_cmd, off.jerk_cmd, rtol=0, atol=1e-6)
+    np.testing.assert_allclose(on.gap, off.gap, rtol=0, atol=1e-6)
+    assert on.metrics["collisions"] == off.metrics["collisions"]
+    ipm_on, ipm_off = s_on.count(SolveStatus.IPM), s_off.count(SolveStatus.IPM)
+    assert ipm_off > 0 and ipm_on < ipm_off
+
+
+def test_the_paths_count_the_steps_answers_only():
+    # The preparation's solves leave the paths' counters as they were: each path's hits are the
+    # steps it answered (from the steps' own statuses), and the interior point's iterations those
+    # of the steps' solves.
+    _, ctrl, statuses = _run("leader_brake", "leader.decel=5")
+    count = Counter(statuses)
+    assert ctrl.prepared > 0
+    for name, status in (("parametric", SolveStatus.PARAMETRIC), ("closed_form", SolveStatus.CLOSED_FORM),
+                         ("banded", SolveStatus.BANDED), ("banded_soft", SolveStatus.BANDED_SOFT),
+                         ("ipm", SolveStatus.IPM)):
+        assert ctrl.paths[name].hits == count[status], name
+    assert count[SolveStatus.IPM] > 0 and ctrl.paths["ipm"].iterations >= count[SolveStatus.IPM]
+
+
+def test_the_predicted_observation_is_the_one_that_comes():
+    # Behind a leader braking at 8 m/s^2 (beyond the follower's -3 m/s^2: the shield brakes in
+    # emergency on some steps, so the command that went out is not the controller's own): the
+    # preparation's observation equals the plant's next one wherever the leader kept its
+    # acceleration over the step and neither car stopped within it, with the jerk that went out.
+    sc = load_scenario(shipped_path("leader_brake"), ["leader.decel=8", "controller.options.step_budget=0"])
+    ctrl = make_controller("mpc-qp", sc.config_for("mpc-qp"))
+    inner = ctrl.inner
+    predicted, seen = {}, {}
+    plan, step = inner._plan, inner.step
+
+    def preparing(t0, v0, a0, gap0, v_l, a_l, *rest, plan=plan):
+        predicted[round(t0, 9)] = (v0, a0, gap0, v_l, a_l)
+        return plan(t0, v0, a0, gap0, v_l, a_l, *rest)
+
+    def stepping(obs, step=step):
+        seen[round(obs.t, 9)] = (obs.v, obs.a, obs.gap, obs.v_l, obs.a_l)
+        inner._plan = plan  # the step's own solve is not recorded
+        try:
+            return step(obs)
+        finally:
+            inner._plan = preparing
+
+    inner.step = stepping
+    inner._plan = preparing
+    res = simulate(sc, ctrl)
+    assert res.solver["shield_overrides"] + res.solver["emergencies"] > 0
+    dt = sc.config.dt
+    compared = 0
+    for t, p in predicted.items():
+        before = seen.get(round(t - dt, 9))
+        now = seen.get(t)
+        if before is None or now is None:
+            continue
+        # The leader kept its acceleration and both cars still move at the end of the step.
+        if before[4] != now[4] or now[3] <= 0.0 or now[0] <= 0.0:
+            continue
+        np.testing.assert_allclose(p, now, rtol=0, atol=1e-9)
+        compared += 1
+    assert compared > 20
+
+
+def test_a_failed_preparation_leaves_the_next_step_to_its_own_solve(monkeypatch):
+    # A preparation that raises is dropped: the steps still answer their QPs (the same run as
+    # without the preparation, bit for bit: nothing of the failed solve is kept).
+    off, _, _ = _run("stop_and_go", "simulation.duration=30", prepare=False)
+    sc = load_scenario(shipped_path("stop_and_go"), ["simulation.duration=30", "controller.options.step_budget=0"])
+    ctrl = make_controller("mpc-qp", sc.config_for("mpc-qp"))
+    inner = ctrl.inner
+    plan = inner._plan
+    calls = {"prepare": 0}
+
+    def failing_prepare(nxt, sent, inner=inner):
+        calls["prepare"] += 1
+        raise_now = True
+
+        def broken(*args, **kw):
+            if raise_now:
+                raise FloatingPointError("injected")
+            return plan(*args, **kw)
+
+        inner._plan = broken
+        try:
+            type(inner)._prepare(inner, nxt, sent)
+        finally:
+            inner._plan = plan
+
+    monkeypatch.setattr(inner, "_prepare", failing_prepare)
+    res = simulate(sc, ctrl)
+    assert calls["prepare"] > 0 and inner.prepared == 0 and inner.prepare_failures == calls["prepare"]
+    assert inner.failures == 0
+    np.testing.assert_array_equal(res.jerk_cmd, off.jerk_cmd)
+    assert math.isfinite(float(np.sum(res.jerk_cmd)))
