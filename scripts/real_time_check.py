@@ -33,7 +33,7 @@ import sys
 import numpy as np
 
 CHILD = r"""
-import gc, json, sys, time
+import gc, inspect, json, sys, time
 import numpy as np
 from mpc_acc import load_scenario, simulate
 from mpc_acc.catalog import shipped_path
@@ -58,6 +58,8 @@ if replays > 0 and seen:
     for r in range(replays):
         c = make_controller("mpc-qp", sc.config_for("mpc-qp"))
         c.reset(seen[0])
+        # idle(sent) since the preparation of the next step; idle() in older trees.
+        idle = c.idle if inspect.signature(c.idle).parameters else (lambda sent: c.idle())
         jerks = []
         gc.disable()
         try:
@@ -65,7 +67,7 @@ if replays > 0 and seen:
                 t0 = time.perf_counter()
                 cmd = c.step(obs)
                 T[r, i] = time.perf_counter() - t0
-                c.idle(cmd)
+                idle(cmd)
                 jerks.append(cmd.jerk)
         finally:
             gc.enable()
