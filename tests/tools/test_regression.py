@@ -27,8 +27,11 @@ starts from the answer to its predicted QP) moved 16 mpc-qp runs, udds and us06 
 dt = 0.2) by at most 1.5e-7 (steps the interior point answered to its tolerance now
 answered exactly: 2 -> 0, 1 -> 0 and 3 -> 1 interior-point steps), the others by at most
 3e-10 (leader_brake at 5 m/s^2: 4 -> 2 interior-point steps) or rounding (5e-13), with
-more parametric answers and fewer banded ones. Regenerate it only for an intended change of behaviour, and say why in the
-commit::
+more parametric answers and fewer banded ones; the preparation's exact solve of the
+active set a prepared interior-point answer shows changed no array, and only
+leader_brake/decel5's counts (interior point 2 -> 1, soft banded 34 -> 2, banded 16 -> 49:
+its emergency steps, whose commands the shield replaces). Regenerate it only for an
+intended change of behaviour, and say why in the commit::
 
     python scripts/regression.py --duration 10 --out tests/data/regression_10s.npz
 

@@ -74,8 +74,11 @@ Preparation
     that went out, the leader's constant-acceleration prediction) and leaves that
     answer as the next step's warm start and active-set guess (the idea of
     advanced-step MPC: the work moves out of the time between observation and
-    command). The next step still solves its own QP and accepts only its optimum;
-    a prediction that missed only costs that step the candidates it tries.
+    command). When only the interior point answers the predicted QP, the soft
+    banded path's exact solve of the active set its dual shows (at most
+    :data:`PREPARE_POLISH_TRIES` candidates) leaves that exact set instead. The
+    next step still solves its own QP and accepts only its optimum; a prediction
+    that missed only costs that step the candidates it tries.
 
 Fallback
     When the solver fails, raises or returns non-finite values the command
@@ -140,9 +143,13 @@ __all__ = ["MpcQpController", "Plan", "leader_prediction"]
 
 _LEADER, _HELD, _LOST = LeaderStatus.LEADER, LeaderStatus.HELD, LeaderStatus.LOST
 _DEADLINE = SolveStatus.DEADLINE
+_IPM = SolveStatus.IPM
 
 SOLVE_SHARE = 0.8
 """Share of the step budget the solve chain may use (the rest: the command, the shield, the loop)."""
+
+PREPARE_POLISH_TRIES = 20
+"""Candidates the preparation gives the exact solve of the active set an interior-point answer shows."""
 
 PATH_COUNTERS = ("hits", "iterations", "polished", "handed_over", "cycles", "factorisations", "builds",
                  "matrix_updates")
@@ -439,7 +446,8 @@ class MpcQpController(Controller):
         steps); without the call the next step builds it first. With ``prepare`` it
         then solves the QP of the next observation as the planning model predicts
         it, under the jerk of ``sent`` (the command that went out; this
-        controller's own when None or not a jerk), with the step's time budget,
+        controller's own when None or not a jerk), with the step's time budget
+        (an interior-point answer followed by the exact solve of the set it shows),
         and learns from that answer too: the next step starts from it. Each step
         still accepts only its own QP's optimum, so the plans are the QP's optima
         with or without the call.
@@ -479,7 +487,18 @@ class MpcQpController(Controller):
         kept = [(path, name, getattr(path, name)) for path, name in self._counters]
         self._data.deadline = time.perf_counter() + self._solve_budget
         try:
-            ok = self._plan(t1, v1, a1, gap, v_l, a_l, leader, t_rem, v_set, prev).ok
+            plan = self._plan(t1, v1, a1, gap, v_l, a_l, leader, t_rem, v_set, prev)
+            ok = plan.ok
+            soft = self.paths.get("banded_soft")
+            if ok and plan.status is _IPM and isinstance(soft, BandedSoftPath):
+                # The interior point's answer is the optimum to its tolerance; the exact solve of
+                # the active set its dual shows, when it passes the certificate within
+                # PREPARE_POLISH_TRIES candidates, leaves that set for the next step's soft path.
+                mem = self._memory
+                dual = mem.dual
+                if dual is not None and soft.polish(self._data, dual, budget=PREPARE_POLISH_TRIES) is not None \
+                        and mem.active is not None:
+                    mem.soft_active = None  # no soft row in the set: the (cheaper) banded path's guess
         except Exception:  # the next step solves its own QP anyway: only the guess is lost
             ok = False
         finally:

@@ -107,8 +107,9 @@ class RealTime(Options):
     prepare: bool = option(
         True, doc="between steps (idle(), once the command is out) solve the QP of the next observation as the "
         "plant model predicts it under the command sent, so that the next step starts from that answer's "
-        "active set and warm start: on us06 the steps that reach the interior point go from 94 to ~40 of "
-        "6,000 (the idle time is one more solve a step); off: each step starts from the last answer")
+        "active set and warm start (when only the interior point answers it, the exact solve of the set its "
+        "dual shows too): on us06 the steps that reach the interior point go from 94 to 27 of 6,000 (the idle "
+        "time is one more solve a step); off: each step starts from the last answer")
     ipm_max_iter: int = option(
         100, lo=1, doc="iteration cap of the banded interior point (solver 'ipm'), with the time budget's cap; "
         "it converges in 5-16 iterations warm-started, 9-30 cold, up to 41 on the hardest QPs of 2000 "

@@ -25,8 +25,11 @@ RUNS = {
 
 def _run(case: str, fixing: bool, check=None, compiled: bool = False):
     scenario, overrides = RUNS[case]
-    # No time budget: which path answers must not depend on the machine's load.
-    sc = load_scenario(shipped_path(scenario), [*overrides, "controller.options.step_budget=0"])
+    # No time budget: which path answers must not depend on the machine's load. No preparation:
+    # the banded path's own guesses, as measured (the prepared guesses move us06's degenerate
+    # standstill step, see below, onto a different sequence of accepted sets; test_prepare.py).
+    sc = load_scenario(shipped_path(scenario), [*overrides, "controller.options.step_budget=0",
+                                                "controller.options.prepare=false"])
     ctrl = MpcQpController(sc.config)
     banded = ctrl.paths["banded"]
     assert banded.fixing  # the default

@@ -42,12 +42,14 @@ def _run(scenario, *overrides, prepare=True):
 
 
 @pytest.mark.parametrize("scenario,overrides", [("us06", ("simulation.duration=150",)),
-                                                ("leader_brake", ("leader.decel=5",))])
+                                                ("leader_brake", ("leader.decel=4",))])
 def test_prepared_runs_are_the_same_runs_with_fewer_interior_point_steps(scenario, overrides):
     # With and without the preparation each step answers its own QP's optimum: the closed loops
     # agree to the interior point's tolerance (steps it answered in one run are answered exactly
     # in the other), and the steps that reach the interior point are fewer (us06's first 150 s:
-    # 22 -> 8; leader_brake at 5 m/s^2: 4 -> 2).
+    # 22 -> 8; leader_brake at 4 m/s^2: 6 -> 1). (Not at 5 m/s^2 past 18 s: the follower stops
+    # there, and the plant's standstill rule, a negative acceleration reset to zero when the speed
+    # reaches zero within a step, turns a 1e-10 difference into a 0.03 m/s^3 one.)
     on, c_on, s_on = _run(scenario, *overrides, prepare=True)
     off, c_off, s_off = _run(scenario, *overrides, prepare=False)
     assert c_on.prepared == len(s_on) and c_off.prepared == 0 and c_on.prepare_failures == 0
@@ -146,3 +148,19 @@ def test_a_failed_preparation_leaves_the_next_step_to_its_own_solve(monkeypatch)
     assert inner.failures == 0
     np.testing.assert_array_equal(res.jerk_cmd, off.jerk_cmd)
     assert math.isfinite(float(np.sum(res.jerk_cmd)))
+
+
+def test_a_prepared_interior_point_answer_leaves_its_exact_set(monkeypatch):
+    # Behind a leader braking at 8 m/s^2 the predicted QP is the next one (constant deceleration,
+    # the plant is the model). When only the interior point answers it, the preparation hands the
+    # active set its dual shows to the soft path's exact solve (PREPARE_POLISH_TRIES candidates):
+    # the next step then starts from that exact set. Oracle: the same run without that solve
+    # (tries = 0): the same closed loop to rounding, fewer interior-point steps (12 -> 6).
+    from mpc_acc.controllers.mpc_qp import controller as mpc_qp_controller
+
+    with_set, c_with, s_with = _run("leader_brake", "leader.decel=8")
+    monkeypatch.setattr(mpc_qp_controller, "PREPARE_POLISH_TRIES", 0)
+    without, c_without, s_without = _run("leader_brake", "leader.decel=8")
+    np.testing.assert_allclose(with_set.jerk_cmd, without.jerk_cmd, rtol=0, atol=1e-9)
+    assert c_with.failures == c_without.failures == 0
+    assert 0 < s_with.count(SolveStatus.IPM) < s_without.count(SolveStatus.IPM)
