@@ -76,9 +76,12 @@ Preparation
     advanced-step MPC: the work moves out of the time between observation and
     command). When only the interior point answers the predicted QP, the soft
     banded path's exact solve of the active set its dual shows (at most
-    :data:`PREPARE_POLISH_TRIES` candidates) leaves that exact set instead. The
-    next step still solves its own QP and accepts only its optimum; a prediction
-    that missed only costs that step the candidates it tries.
+    :data:`PREPARE_POLISH_TRIES` candidates) leaves that exact set instead; when
+    that fails too, the next step leaves out the banded paths' candidates (which
+    failed on the predicted QP) and goes to the interior point, warm from the
+    prepared answer (``SolutionMemory.hard_at``). The next step still solves its
+    own QP and accepts only its optimum; a prediction that missed only costs that
+    step the candidates it tries.
 
 Fallback
     When the solver fails, raises or returns non-finite values the command
@@ -485,6 +488,7 @@ class MpcQpController(Controller):
             t_rem = self._engagement.peek(t1, v1 - v_l, gap - self._hw(v_l, v_l))
         prev = self._last_plan if self._last_plan is not None and self._last_plan.ok else None
         kept = [(path, name, getattr(path, name)) for path, name in self._counters]
+        self._memory.hard_at = math.nan
         self._data.deadline = time.perf_counter() + self._solve_budget
         try:
             plan = self._plan(t1, v1, a1, gap, v_l, a_l, leader, t_rem, v_set, prev)
@@ -494,11 +498,15 @@ class MpcQpController(Controller):
                 # The interior point's answer is the optimum to its tolerance; the exact solve of
                 # the active set its dual shows, when it passes the certificate within
                 # PREPARE_POLISH_TRIES candidates, leaves that set for the next step's soft path.
+                # When it does not, the next step's banded paths would fail as theirs did here:
+                # it goes to the interior point (hard_at), warm from this answer.
                 mem = self._memory
                 dual = mem.dual
-                if dual is not None and soft.polish(self._data, dual, budget=PREPARE_POLISH_TRIES) is not None \
-                        and mem.active is not None:
+                pol = soft.polish(self._data, dual, budget=PREPARE_POLISH_TRIES) if dual is not None else None
+                if pol is not None and mem.active is not None:
                     mem.soft_active = None  # no soft row in the set: the (cheaper) banded path's guess
+                if pol is None:
+                    mem.hard_at = t1
         except Exception:  # the next step solves its own QP anyway: only the guess is lost
             ok = False
         finally:

@@ -17,6 +17,7 @@ Every path that answers a step records here what the next step may use:
 
 from __future__ import annotations
 
+import math
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -57,9 +58,14 @@ class SolutionMemory:
         last solution, when the soft banded path found it; cleared by every record.
     stable : tuple or None
         ``(A key, P values)`` of the last solve.
+    hard_at : float
+        The time of a prepared next step whose QP only the interior point answered, and
+        whose active set (the one its dual shows) the exact solve did not certify (NaN:
+        none): the banded paths, which failed on that QP, leave that step to the
+        interior point, warm from the prepared answer.
     """
 
-    __slots__ = ("_lazy", "_y", "_z", "active", "empty", "layout", "soft_active", "stable", "t0", "uniform")
+    __slots__ = ("_lazy", "_y", "_z", "active", "empty", "hard_at", "layout", "soft_active", "stable", "t0", "uniform")
 
     def __init__(self, layout: QpLayout) -> None:
         self.layout = layout
@@ -71,6 +77,7 @@ class SolutionMemory:
         self.active: ActiveSet | None = None
         self.soft_active: ActiveSet | None = None
         self.stable: tuple[float, FloatArray] | None = None
+        self.hard_at = math.nan
         nb = layout.bound_rows.size
         self.empty: ActiveSet = (np.zeros(nb, dtype=bool), np.zeros(nb, dtype=bool))
         """No bound active (the closed form's set)."""

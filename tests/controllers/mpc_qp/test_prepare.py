@@ -164,3 +164,41 @@ def test_a_prepared_interior_point_answer_leaves_its_exact_set(monkeypatch):
     np.testing.assert_allclose(with_set.jerk_cmd, without.jerk_cmd, rtol=0, atol=1e-9)
     assert c_with.failures == c_without.failures == 0
     assert 0 < s_with.count(SolveStatus.IPM) < s_without.count(SolveStatus.IPM)
+
+
+def test_a_step_whose_prepared_qp_no_exact_solve_found_goes_to_the_interior_point():
+    # Behind a leader braking at 10 m/s^2 (outside the envelope) only the interior point answers
+    # most prepared QPs, and the exact solve of the set it shows fails too. The next step then
+    # skips the banded paths' candidates, which the prepared QP already failed, and the interior
+    # point warm-starts from the prepared answer. Oracle: the same run with the skip undone
+    # (SolutionMemory.hard_at cleared after each preparation): the same commands bit for bit,
+    # with more banded candidates.
+    runs = []
+    for skip in (True, False):
+        sc = load_scenario(shipped_path("leader_brake"), ["leader.decel=10", "controller.options.step_budget=0"])
+        ctrl = make_controller("mpc-qp", sc.config_for("mpc-qp"))
+        inner = ctrl.inner
+        if not skip:
+            prepare = inner._prepare
+
+            def undone(*args, prepare=prepare, inner=inner):
+                prepare(*args)
+                inner._memory.hard_at = math.nan
+
+            inner._prepare = undone
+        step = inner.step
+        seen = {"skipped": 0, "candidates": 0}
+
+        def counting(obs, step=step, inner=inner, seen=seen):
+            hard = abs(obs.t - inner._memory.hard_at) < 1e-9
+            cmd = step(obs)
+            seen["skipped"] += hard and inner.paths["banded"].tried == 0
+            seen["candidates"] += inner.paths["banded"].tried
+            return cmd
+
+        inner.step = counting
+        runs.append((simulate(sc, ctrl), seen))
+    (a, sa), (b, sb) = runs
+    np.testing.assert_array_equal(a.jerk_cmd, b.jerk_cmd)
+    assert sa["skipped"] > 5 and sb["skipped"] == 0
+    assert sa["candidates"] + sa["skipped"] <= sb["candidates"]

@@ -359,6 +359,9 @@ class BandedSoftPath:
         not.
         """
         t0 = time.perf_counter()
+        if abs(step.t0 - self._memory.hard_at) < 1e-6 * step.dt:
+            self._memory.soft_active = None
+            return None  # its prepared QP: no exact solve found, the interior point answered it
         cand = self._cand
         guess = self._guess(step, step.lbd[cand], step.ubd[cand])
         if guess is None:
