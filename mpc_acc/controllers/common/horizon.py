@@ -16,12 +16,13 @@ while closing in (``dv > 0``) from outside the target headway (``L > 0``)::
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 
 import numpy as np
 import numpy.typing as npt
 
-__all__ = ["ARRIVAL_TOL", "horizon_length", "reaching_time", "speed_floor", "stage_lengths", "stage_times",
-           "terminal_stiffness", "tracked_stages", "untracked_stages"]
+__all__ = ["ARRIVAL_TOL", "horizon_length", "reaching_time", "speed_floor", "stage_end_speeds", "stage_lengths",
+           "stage_times", "terminal_stiffness", "tracked_stages", "untracked_stages"]
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -139,8 +140,27 @@ def terminal_stiffness(T: float, gain: float = 1.0) -> tuple[float, float, float
     return gain * 720.0 / T**5, gain * 192.0 / T**3, gain * 9.0 / T
 
 
+def stage_end_speeds(v0: float, a0: float, hs: FloatArray, jerk: FloatArray, a_top: float, out: FloatArray) -> None:
+    """The fastest speeds at the stage ends into ``out``: jerk ``jerk[k]`` on stage ``k`` until ``a = a_top``.
+
+    Plain loops over floats, so that numba can compile it as it is (mpc-qp's
+    kernels do: :func:`speed_floor`'s ``ends``), with the same operations in the
+    same order: the compiled results are the same bit for bit.
+    """
+    v = v0
+    a = a0
+    for k in range(hs.size):
+        h = float(hs[k])
+        u = min(float(jerk[k]), (a_top - a) / h)
+        v += a * h + 0.5 * u * h * h
+        a += u * h
+        out[k] = v
+
+
 def speed_floor(v0: float, a0: float, hs: FloatArray, a_max: float, jerk: float | FloatArray,
-                h_max: float | None = None) -> FloatArray | None:
+                h_max: float | None = None,
+                ends: Callable[[float, float, FloatArray, FloatArray, float, FloatArray], None] | None = None,
+                ) -> FloatArray | None:
     """The relaxed lower bounds of the speed at the stage ends, or None when ``v_k >= 0`` is feasible.
 
     The fastest speeds any plan of piecewise-constant jerk can reach at the stage
@@ -161,6 +181,8 @@ def speed_floor(v0: float, a0: float, hs: FloatArray, a_max: float, jerk: float 
         Jerk limit [m/s^3], constant or per stage.
     h_max : float, optional
         The longest stage, if known (default ``max(hs)``).
+    ends : callable, optional
+        :func:`stage_end_speeds` or a compiled copy of it (the default: the Python one).
 
     Returns
     -------
@@ -179,16 +201,10 @@ def speed_floor(v0: float, a0: float, hs: FloatArray, a_max: float, jerk: float 
     # with 12 s stages) recover more slowly: then the stages decide.
     if v0 - a0 * a0 / (2.0 * jl_min) >= 0.0 and (float(hs.max()) if h_max is None else h_max) * jl_max <= a_top:
         return None
-    n = len(hs)
-    out = np.empty(n)
-    v, a = v0, a0
-    for k in range(n):
-        h = float(hs[k])
-        jl = jl_min if per_stage is None else float(per_stage[k])
-        u = min(jl, (a_top - a) / h)
-        v += a * h + 0.5 * u * h * h
-        a += u * h
-        out[k] = v
+    out = np.empty(len(hs))
+    jl = np.full(len(hs), jl_min) if per_stage is None else np.asarray(per_stage, dtype=np.float64)
+    (stage_end_speeds if ends is None else ends)(float(v0), float(a0), np.asarray(hs, dtype=np.float64), jl,
+                                                 float(a_top), out)
     if float(out.min()) >= 0.0:
         return None
     return np.minimum(0.0, out)

@@ -46,6 +46,7 @@ from mpc_acc.controllers.common.horizon import (
     untracked_stages,
 )
 from mpc_acc.controllers.common.prediction import leader_prediction
+from mpc_acc.controllers.mpc_qp import kernels
 from mpc_acc.controllers.mpc_qp.layout import QpLayout
 from mpc_acc.controllers.mpc_qp.options import MpcQpOptions
 from mpc_acc.controllers.mpc_qp.stage import Stage
@@ -165,6 +166,11 @@ class StepData:
         self.stage = Stage.MATRICES
         self.deadline = math.inf
         """``time.perf_counter()`` value by which the step's solve must end (``step_budget``; inf: none)."""
+        # The speed floor's loop over the stages compiled (30-40 us in Python on the steps that
+        # brake near a stop, where its quick test does not decide), loaded now, not in the loop.
+        self._ends = kernels.kernels().stage_end_speeds if options.ipm_compiled and kernels.AVAILABLE else None
+        if self._ends is not None:
+            self._ends(0.0, -1.0, np.ones(2), np.ones(2), 1.0, np.empty(2))
         self.param_key: tuple[float, int, float, int, float] | None = None
         self.Px: FloatArray = self.P_vals[L.P_order]
         self.Ax: FloatArray = self.A.data.copy()
@@ -280,7 +286,7 @@ class StepData:
         which that plan meets; otherwise the plain bounds stay. Needs the grid only.
         """
         return speed_floor(self.v0, self.a0, self.hs, self.a_max, self.jl0 if jerk_limits is None else jerk_limits,
-                           self.dt if self.uniform else None)
+                           self.dt if self.uniform else None, self._ends)
 
     def _matrices(self) -> None:
         """P and A values and the bounds in deviation coordinates (``Stage.MATRICES``)."""

@@ -44,6 +44,7 @@ from typing import Any
 
 import numpy as np
 
+from mpc_acc.controllers.common.horizon import stage_end_speeds  # noqa: F401 - compiled here too (kernels())
 from mpc_acc.controllers.mpc_qp.certificate import LIMITS
 from mpc_acc.controllers.mpc_qp.fastpath import _jerk_coefficients  # compiled here too (kernels())
 
@@ -959,9 +960,10 @@ def _violation(gap: Any, v: Any, a: Any, u: Any, a_lo: Any, a_hi: Any, jl: Any, 
 def kernels() -> SimpleNamespace:
     """The compiled functions, compiled or loaded on first call.
 
-    The callers' (``solve_qp``, ``candidates``, ``soft_search``, ``closed_form``) and
-    parts the tests check (``band_lu``, ``band_lu_from``, ``band_solve``, ``ric_factor``,
-    ``ric_solve``, ``regulator``, ``violation``).
+    The callers' (``solve_qp``, ``candidates``, ``soft_search``, ``closed_form``,
+    ``stage_end_speeds``: the speed floor's loop) and parts the tests check
+    (``band_lu``, ``band_lu_from``, ``band_solve``, ``ric_factor``, ``ric_solve``,
+    ``regulator``, ``violation``).
     """
     global _KERNELS
     if _KERNELS is None:
@@ -973,13 +975,15 @@ def kernels() -> SimpleNamespace:
         for name in ("_csr_mul", "_swap_rows", "_eliminate", "_band_lu_steps", "_band_lu_from", "_band_lu",
                      "_band_solve", "_ric_factor", "_ric_solve", "_ratio", "_max_abs", "_residuals", "_solve",
                      "_solve_qp", "_rows", "_wrong_signs", "untangle", "_update", "_restart_at", "_guess",
-                     "_candidates", "_soft_search", "_jerk_coefficients", "_regulator", "_violation", "_closed_form"):
+                     "_candidates", "_soft_search", "_jerk_coefficients", "_regulator", "_violation", "_closed_form",
+                     "stage_end_speeds"):
             g[name] = jit(g[name])
         _KERNELS = SimpleNamespace(solve_qp=g["_solve_qp"], candidates=g["_candidates"],
                                    soft_search=g["_soft_search"], closed_form=g["_closed_form"],
                                    band_lu=g["_band_lu"], band_lu_from=g["_band_lu_from"], band_solve=g["_band_solve"],
                                    ric_factor=g["_ric_factor"], ric_solve=g["_ric_solve"],
-                                   regulator=g["_regulator"], violation=g["_violation"])
+                                   regulator=g["_regulator"], violation=g["_violation"],
+                                   stage_end_speeds=g["stage_end_speeds"])
     return _KERNELS
 
 

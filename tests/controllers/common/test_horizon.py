@@ -73,3 +73,43 @@ def test_terminal_stiffness_is_the_inverse_gramian_diagonal():
     W = np.trapezoid(b[:, None, :] * b[None, :, :], s, axis=-1)
     np.testing.assert_allclose(np.diag(np.linalg.inv(W)), terminal_stiffness(T), rtol=1e-6)
     assert math.isclose(terminal_stiffness(2.0 * T)[0], terminal_stiffness(T)[0] / 32.0)
+
+
+def _fastest_speeds(v0, a0, hs, jerk, a_top):
+    # The oracle: the stage ends of the fastest recovery, stage by stage in Python floats (the
+    # loop speed_floor ran before stage_end_speeds was split out of it).
+    out, v, a = [], float(v0), float(a0)
+    for k, h in enumerate(hs):
+        jl = float(jerk if np.isscalar(jerk) else jerk[k])
+        u = min(jl, (a_top - a) / float(h))
+        v += a * float(h) + 0.5 * u * float(h) * float(h)
+        a += u * float(h)
+        out.append(v)
+    return np.array(out)
+
+
+def test_the_speed_floor_is_the_fastest_recovery_bit_for_bit():
+    # speed_floor against the stage-by-stage oracle, with a constant and a per-stage jerk limit,
+    # in Python and with mpc-qp's compiled loop (numba), bit for bit; None exactly when every
+    # fastest stage-end speed is >= 0.
+    from mpc_acc.controllers.common.horizon import speed_floor, stage_end_speeds
+    from mpc_acc.controllers.mpc_qp import kernels
+
+    compiled = kernels.kernels().stage_end_speeds if kernels.AVAILABLE else None
+    rng = np.random.default_rng(3)
+    floors = 0
+    for _ in range(400):
+        n = int(rng.integers(1, 60))
+        hs = rng.uniform(0.02, 2.0, n)
+        jerk = float(rng.uniform(0.5, 5.0)) if rng.random() < 0.5 else rng.uniform(0.5, 5.0, n)
+        v0, a0, a_max = float(rng.uniform(0.0, 4.0)), float(rng.uniform(-9.0, -0.01)), float(rng.uniform(1.0, 3.0))
+        ends = _fastest_speeds(v0, a0, hs, jerk, max(a_max, a0))
+        want = np.minimum(0.0, ends) if ends.min() < 0.0 else None
+        for f in (None, stage_end_speeds, compiled):
+            got = speed_floor(v0, a0, hs, a_max, jerk, None, f)
+            if want is None:
+                assert got is None
+            else:
+                assert got is not None and np.array_equal(got, want)
+        floors += want is not None
+    assert 50 < floors < 350  # both outcomes drawn
