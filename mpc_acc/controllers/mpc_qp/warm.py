@@ -100,6 +100,10 @@ class SolutionMemory:
         self._materialise()
         return self._y
 
+    def left_to_ipm(self, step: StepData) -> bool:
+        """Whether ``step`` is the prepared step whose QP no exact solve answered (see :attr:`hard_at`)."""
+        return abs(step.t0 - self.hard_at) < 1e-6 * step.dt
+
     def record(self, z: FloatArray, y: FloatArray | None, t0: float, uniform: bool) -> None:
         """Keep a step's primal and dual (``y = None`` keeps the previous dual: no dual known)."""
         if y is None:

@@ -364,7 +364,7 @@ class BandedPath:
         self.tried = 0
         if mem.soft_active is not None:
             return None  # the soft banded path found the last solution: it continues from its set
-        if abs(step.t0 - mem.hard_at) < 1e-6 * step.dt:
+        if mem.left_to_ipm(step):
             return None  # its prepared QP: no exact solve found, the interior point answered it
         if mem.active is not None:  # the last solution came from here: its active set
             lower, upper = mem.active

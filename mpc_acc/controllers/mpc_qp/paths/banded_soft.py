@@ -359,7 +359,7 @@ class BandedSoftPath:
         not.
         """
         t0 = time.perf_counter()
-        if abs(step.t0 - self._memory.hard_at) < 1e-6 * step.dt:
+        if self._memory.left_to_ipm(step):
             self._memory.soft_active = None
             return None  # its prepared QP: no exact solve found, the interior point answered it
         cand = self._cand
