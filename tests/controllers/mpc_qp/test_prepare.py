@@ -129,12 +129,9 @@ def test_a_failed_preparation_leaves_the_next_step_to_its_own_solve(monkeypatch)
 
     def failing_prepare(nxt, sent, inner=inner):
         calls["prepare"] += 1
-        raise_now = True
 
         def broken(*args, **kw):
-            if raise_now:
-                raise FloatingPointError("injected")
-            return plan(*args, **kw)
+            raise FloatingPointError("injected")
 
         inner._plan = broken
         try:
