@@ -40,7 +40,9 @@ one the exact certificate alone would take.
 
 from __future__ import annotations
 
+import importlib.util
 import math
+import types
 from dataclasses import dataclass
 from typing import Any
 
@@ -179,6 +181,17 @@ def braking_margin_bound(gap: float, v: float, a: float, v_l: float, lim: LimitP
         J = lim.jerk_limit_at(v)
     if not (math.isfinite(D) and math.isfinite(J)):
         return gap
+    return _margin_bound(gap, v, a, v_l, D, J, D_l)
+
+
+# The shield's cheap path, as scalar functions of floats only: the shield runs them compiled
+# (_compiled_bound) when numba is there, the same source in the same operation order, so the
+# compiled bound is bit for bit the Python one (powers are math.pow, which numba lowers to the
+# same libm pow as Python's ``**``; numba's own ``x**3`` multiplies and rounds differently).
+
+
+def _margin_bound(gap: float, v: float, a: float, v_l: float, D: float, J: float, D_l: float) -> float:
+    """:func:`braking_margin_bound` for finite ``D = -a_min`` and ``J``."""
     D_b = D_l if D_l >= D else D
     # max(x, c) is "c if c > x else x" and min(x, c) "c if c < x else x" (the builtins' order,
     # so also for -0.0 and NaN), written out: this runs on every shielded step.
@@ -194,17 +207,84 @@ def braking_margin_bound(gap: float, v: float, a: float, v_l: float, lim: LimitP
     if not t_s > 0.0:
         t_s = 0.0
     if t_s <= t_r:
-        x_f = v * t_s + 0.5 * a * t_s * t_s - J * t_s**3 / 6.0
+        x_f = v * t_s + 0.5 * a * t_s * t_s - J * math.pow(t_s, 3.0) / 6.0
         t_f = t_s
     else:
         v_r = v + a * t_r - 0.5 * J * t_r * t_r
-        x_f = v * t_r + 0.5 * a * t_r * t_r - J * t_r**3 / 6.0 + 0.5 * v_r * v_r / D
+        x_f = v * t_r + 0.5 * a * t_r * t_r - J * math.pow(t_r, 3.0) / 6.0 + 0.5 * v_r * v_r / D
         t_f = t_r + (0.0 if 0.0 > v_r else v_r) / D
     t_lc = v_l / D_b
     tl = t_lc if t_lc < t_f else t_f
     x_l = v_l * tl - 0.5 * D_b * tl * tl
     end = gap + x_l - x_f
     return (end if end < gap else gap) - 1e-9 * (1.0 + abs(gap) + abs(x_f) + abs(x_l))
+
+
+def _next_state(gap: float, v: float, a: float, v_l: float, jerk: float, D_l: float, dt: float, dt2: float,
+                dt3: float) -> tuple[float, float, float, float]:
+    """``(gap, v, a, v_l)`` after one step of ``jerk``, the leader braking at ``D_l`` from now.
+
+    In the plant's coordinates: the car stops and stays within the step when its
+    speed would go negative.
+    """
+    v1 = v + a * dt + 0.5 * jerk * dt * dt
+    a1 = a + jerk * dt
+    if v1 < 0.0:  # the plant stops inside the step
+        v1, a1 = 0.0, 0.0
+    dx_f = v * dt + 0.5 * a * dt2 + jerk * dt3 / 6.0
+    if dx_f < 0.0:
+        dx_f = 0.0
+    dx_l, v_l1 = _leader_step(v_l, D_l, dt)
+    return gap + dx_l - dx_f, v1, a1, v_l1
+
+
+def _leader_step(v_l: float, D_l: float, dt: float) -> tuple[float, float]:
+    """Distance and speed after one step of a leader braking at ``D_l`` to a stop."""
+    # The builtins' max(x, 0.0) and min(dt, x), written out (the same result for -0.0 and NaN).
+    v_lp = 0.0 if 0.0 > v_l else v_l
+    t_l = v_lp / D_l
+    if not t_l < dt:
+        t_l = dt
+    dx_l = v_lp * t_l - 0.5 * D_l * math.pow(t_l, 2.0)
+    v_l1 = v_l - D_l * dt
+    if 0.0 > v_l1:
+        v_l1 = 0.0
+    return dx_l, v_l1
+
+
+def _next_margin_bound(gap: float, v: float, a: float, v_l: float, jerk: float, D_l: float, dt: float, dt2: float,
+                       dt3: float, D: float, J: float, allowance: float) -> float:
+    """The cheap test's value: the bound at the state after one step of ``jerk``, minus ``allowance``."""
+    gap1, v1, a1, v_l1 = _next_state(gap, v, a, v_l, jerk, D_l, dt, dt2, dt3)
+    return _margin_bound(gap1, v1, a1, v_l1, D, J, D_l) - allowance
+
+
+_COMPILED_BOUND: Any = None
+
+
+def _compiled_bound() -> Any:
+    """:func:`_next_margin_bound` compiled (numba, cached on disk), or None without numba.
+
+    Compiled from copies of the four functions whose globals name the compiled
+    callees: the module's own functions stay Python (the fallback, and the oracle
+    the tests compare the compiled one with).
+    """
+    global _COMPILED_BOUND
+    if _COMPILED_BOUND is None:
+        if importlib.util.find_spec("numba") is None:
+            _COMPILED_BOUND = False
+        else:
+            import numba
+
+            jit = numba.njit(cache=True, nogil=True)
+            g = dict(globals())
+            for name in ("_margin_bound", "_leader_step", "_next_state", "_next_margin_bound"):
+                f = globals()[name]
+                g[name] = jit(types.FunctionType(f.__code__, g, name))
+            fn = g["_next_margin_bound"]
+            fn(40.0, 20.0, 0.0, 20.0, 0.0, 3.0, 0.1, 0.01, 0.001, 3.0, 2.5, 0.0025)  # compile or load now
+            _COMPILED_BOUND = fn
+    return _COMPILED_BOUND or None
 
 
 def _peak_displacement(v: float, a: float, jerk: float, dt: float) -> float:
@@ -258,8 +338,17 @@ class SafetyShield(Controller):
         # limits are finite (the shield passes every command through when they are not).
         dt = inner.config.dt
         self._J_const = float(lim.jerk_values[0]) if lim.jerk_is_constant else None
-        self._dt2, self._dt3 = dt**2, dt**3
+        self._dt, self._dt2, self._dt3 = dt, dt**2, dt**3
         self._limits_finite = math.isfinite(-lim.a_min) and (self._J_const is None or math.isfinite(self._J_const))
+        # The cheap test compiled (_compiled_bound) where its inputs are plain floats: a constant
+        # finite jerk limit, finite limits and the plant's coordinates (not the lag model's).
+        self._D = -lim.a_min
+        self._s_min = self.shield.s_min
+        self._range = inner.config.detection_range
+        self._hold_s, self._jump_tol = self.shield.hold_s, self.shield.jump_tol
+        self._allowance = self._J_const * self._dt3 if self._J_const is not None else math.nan
+        self._bound = _compiled_bound() if (self._J_const is not None and self._limits_finite
+                                            and not self._model_coordinates) else None
 
     @property
     def failures(self) -> int:
@@ -306,39 +395,35 @@ class SafetyShield(Controller):
         (docs/safety.md), so a finite bound at or above ``threshold`` proves the
         exact test passes; otherwise the exact test decides, as before.
         """
-        dt = self.config.dt
+        dt = self._dt
+        fn = self._bound
+        if fn is not None:  # the cheap test compiled: bit for bit _next_margin_bound
+            bound = fn(obs.gap, obs.v, obs.a, obs.v_l, jerk, D_l, dt, self._dt2, self._dt3, self._D, self._J_const,
+                       self._allowance)
+            if threshold <= bound < math.inf:
+                self.cheap_hits += 1
+                return True
         v, a, v_l = obs.v, obs.a, obs.v_l
-        v1 = v + a * dt + 0.5 * jerk * dt * dt
-        a1 = a + jerk * dt
         if self._model_coordinates:
             # The lag model's state (mpc_acc.controllers.lag): its speed may go negative while the
             # real car still rolls, and when the car stops the model keeps a positive a_cmd.
+            v1 = v + a * dt + 0.5 * jerk * dt * dt
+            a1 = a + jerk * dt
             dx_f = _peak_displacement(v, a, jerk, dt)
             if v1 < 0.0:
                 v1, a1 = 0.0, max(a1, 0.0)
+            dx_l, v_l1 = _leader_step(v_l, D_l, dt)
+            gap1 = obs.gap + dx_l - dx_f
         else:
-            if v1 < 0.0:  # the plant stops inside the step
-                v1, a1 = 0.0, 0.0
-            dx_f = v * dt + 0.5 * a * self._dt2 + jerk * self._dt3 / 6.0
-            if dx_f < 0.0:
-                dx_f = 0.0
-        # The builtins' max(x, 0.0) and min(dt, x), written out (the same result for -0.0 and NaN).
-        v_lp = 0.0 if 0.0 > v_l else v_l
-        t_l = v_lp / D_l
-        if not t_l < dt:
-            t_l = dt
-        dx_l = v_lp * t_l - 0.5 * D_l * t_l**2
-        v_l1 = v_l - D_l * dt
-        if 0.0 > v_l1:
-            v_l1 = 0.0
-        gap1 = obs.gap + dx_l - dx_f
+            gap1, v1, a1, v_l1 = _next_state(obs.gap, v, a, v_l, jerk, D_l, dt, self._dt2, self._dt3)
         lim = self.config.limits
         J0 = self._J_const
         allowance = (lim.jerk_limit_at(v) if J0 is None else J0) * self._dt3
-        bound = braking_margin_bound(gap1, v1, a1, v_l1, lim, D_l, J0) - allowance
-        if threshold <= bound < math.inf:
-            self.cheap_hits += 1
-            return True
+        if fn is None:
+            bound = braking_margin_bound(gap1, v1, a1, v_l1, lim, D_l, J0) - allowance
+            if threshold <= bound < math.inf:
+                self.cheap_hits += 1
+                return True
         self.exact_checks += 1
         return braking_margin(gap1, v1, a1, v_l1, lim, D_l) - allowance >= threshold
 
@@ -351,21 +436,31 @@ class SafetyShield(Controller):
         seen state, and uses whichever is closer. A real cut-out only costs
         caution for ``hold_s``.
         """
-        dt = self.config.dt
+        dt = self._dt
         track = self._track
         if track is not None:
             age, gap, v_l = track
             # Propagate: the held leader brakes at D_l; the follower moved by its own odometry.
-            dx_l = max(v_l * dt - 0.5 * self.D_l * dt * dt, 0.0) if v_l > 0 else 0.0
-            dx_f = max(prev_va[0] * dt + 0.5 * prev_va[1] * dt * dt, 0.0)
-            track = self._track = (age + dt, gap + dx_l - dx_f, max(v_l - self.D_l * dt, 0.0))
+            # (max(x, 0.0) in the builtins' order, also for -0.0 and NaN, written out.)
+            D_l = self.D_l
+            dx_l = v_l * dt - 0.5 * D_l * dt * dt if v_l > 0 else 0.0
+            if 0.0 > dx_l:
+                dx_l = 0.0
+            dx_f = prev_va[0] * dt + 0.5 * prev_va[1] * dt * dt
+            if 0.0 > dx_f:
+                dx_f = 0.0
+            v_l1 = v_l - D_l * dt
+            if 0.0 > v_l1:
+                v_l1 = 0.0
+            track = self._track = (age + dt, gap + dx_l - dx_f, v_l1)
         g = obs.gap
         seen = math.isfinite(g) and math.isfinite(obs.v_l) and math.isfinite(obs.a_l) \
-            and g <= self.config.detection_range  # obs.has_leader, inline
-        if seen and (track is None or g <= track[1] + self.shield.jump_tol or track[0] > self.shield.hold_s):
+            and g <= self._range  # obs.has_leader, inline
+        hold_s = self._hold_s
+        if seen and (track is None or g <= track[1] + self._jump_tol or track[0] > hold_s):
             self._track = (0.0, g, obs.v_l)
             return obs
-        if self._track is not None and self._track[0] <= self.shield.hold_s:
+        if self._track is not None and self._track[0] <= hold_s:
             self.held_steps += 1
             _, gap, v_l = self._track
             a_l = -self.D_l if v_l > 0.0 else 0.0
@@ -410,7 +505,7 @@ class SafetyShield(Controller):
             return cmd
         jerk = cmd.jerk
         lim = self.config.limits
-        dt = self.config.dt
+        dt = self._dt
         J0 = self._J_const
         if J0 is None:
             J = lim.jerk_limit_at(obs.v)
@@ -423,8 +518,13 @@ class SafetyShield(Controller):
         # The comfort limits hold for every command the shield lets through. Not
         # commands.clip_jerk: when no jerk reaches the comfort band in one step (lo > hi)
         # the inner jerk is left to the certificate below instead of being forced to +-J.
-        lo = max(-J, (lim.a_min - obs.a) / dt)
-        hi = min(J, (lim.a_max - obs.a) / dt)
+        # max(-J, x) and min(J, x) in the builtins' order (also for NaN), written out.
+        lo = (lim.a_min - obs.a) / dt
+        if not lo > -J:
+            lo = -J
+        hi = (lim.a_max - obs.a) / dt
+        if not hi < J:
+            hi = J
         if lo <= hi and not lo <= jerk <= hi:
             self.clipped += 1
             jerk = min(max(jerk, lo), hi)
@@ -433,8 +533,9 @@ class SafetyShield(Controller):
         # braking harder than D_l is assumed to go on braking so to a stop (issue 13, S2: against
         # D_l alone the certificate passed while a 10 m/s^2 leader closed a 2 m gap).
         D_obs = -obs.a_l
-        D_cert = D_obs if D_obs > self.D_l else self.D_l  # NaN a_l: the envelope's D_l
-        if self._safe_after(obs, jerk, D_cert, self.shield.s_min):
+        D_l = self.D_l
+        D_cert = D_obs if D_obs > D_l else D_l  # NaN a_l: the envelope's D_l
+        if self._safe_after(obs, jerk, D_cert, self._s_min):
             self._emergency = False
             return cmd
         brake = brake_jerk(obs.a, lim.a_min, J, dt)

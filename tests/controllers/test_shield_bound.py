@@ -14,6 +14,7 @@ from mpc_acc.closedloop.leaders import PiecewiseAccelLeader
 from mpc_acc.closedloop.scenario import Scenario
 from mpc_acc.closedloop.simulation import simulate
 from mpc_acc.controllers import ControllerConfig, Observation, make_controller
+from mpc_acc.controllers import safety
 from mpc_acc.controllers.safety import SafetyShield, ShieldConfig, braking_margin, braking_margin_bound
 from mpc_acc.limits import PROFILES, LimitProfile
 
@@ -146,3 +147,55 @@ def test_cheap_path_is_taken_on_most_steps_of_steady_following():
     steps = len(r.jerk_cmd) - 1
     assert ctrl.cheap_hits >= 0.95 * steps
     assert ctrl.exact_checks <= 0.05 * steps
+
+
+def _next_bound_oracle(gap: float, v: float, a: float, v_l: float, jerk: float, D_l: float, dt: float,
+                       lim: LimitProfile) -> float:
+    """The cheap test's value written with the public bound and the builtins (the code before it compiled)."""
+    J = lim.jerk_limit_at(v)
+    v1 = v + a * dt + 0.5 * jerk * dt * dt
+    a1 = a + jerk * dt
+    if v1 < 0.0:
+        v1, a1 = 0.0, 0.0
+    dx_f = max(v * dt + 0.5 * a * dt**2 + jerk * dt**3 / 6.0, 0.0)
+    t_l = min(dt, max(v_l, 0.0) / D_l)
+    dx_l = max(v_l, 0.0) * t_l - 0.5 * D_l * t_l**2
+    v_l1 = max(v_l - D_l * dt, 0.0)
+    return braking_margin_bound(gap + dx_l - dx_f, v1, a1, v_l1, lim, D_l, J) - J * dt**3
+
+
+edge = st.one_of(st.just(-0.0), st.just(1e-300), st.just(-1e-300), st.just(math.nan), st.just(math.inf),
+                 st.just(-math.inf))
+
+
+@settings(max_examples=3000, deadline=None, derandomize=True)
+@given(gap=st.one_of(st.floats(-5.0, 200.0), edge), v=st.one_of(speed, st.floats(-1.0, 0.0), edge),
+       a=st.one_of(accel, edge), v_l=st.one_of(speed, st.floats(-1.0, 0.0), edge),
+       jerk=st.one_of(st.floats(-40.0, 40.0), edge), D_l=st.floats(0.5, 12.0), dt=st.floats(0.01, 0.2))
+def test_the_compiled_cheap_test_is_the_python_one_bit_for_bit(gap, v, a, v_l, jerk, D_l, dt):
+    # The shield runs the cheap test compiled; a compiled bound that differed from the proved one
+    # by one rounding could pass a step the proof does not cover. Both are compared with the test
+    # written with the public bound (the shield's code before the cheap test was compiled).
+    lim = PROFILES["jis-d0801"]
+    D, J = -lim.a_min, lim.jerk_limit_at(0.0)
+    args = (gap, v, a, v_l, jerk, D_l, dt, dt**2, dt**3, D, J, J * dt**3)
+    py = safety._next_margin_bound(*args)
+    want = _next_bound_oracle(gap, v, a, v_l, jerk, D_l, dt, lim)
+    assert py == want or (math.isnan(py) and math.isnan(want))
+    compiled = safety._compiled_bound()
+    if compiled is not None:
+        got = compiled(*args)
+        assert got == py or (math.isnan(got) and math.isnan(py))
+        assert math.copysign(1.0, got) == math.copysign(1.0, py)
+
+
+def test_the_shield_runs_the_cheap_test_compiled_where_it_can():
+    # Compiled with a constant jerk limit in the plant's coordinates; the Python test otherwise
+    # (a speed-dependent jerk limit, the lag model's coordinates), with the same decisions.
+    jis, iso = PROFILES["jis-d0801"], PROFILES["iso-15622-2018"]
+    compiled = safety._compiled_bound()
+    shield = SafetyShield(FixedJerk(ControllerConfig(limits=jis), 0.0, mode="inner"))
+    assert shield._bound is compiled
+    assert SafetyShield(FixedJerk(ControllerConfig(limits=iso), 0.0, mode="inner"))._bound is None
+    lagged = ControllerConfig(limits=jis, actuator_lag=0.3)
+    assert SafetyShield(FixedJerk(lagged, 0.0, mode="inner"))._bound is None

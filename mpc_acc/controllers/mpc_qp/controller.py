@@ -111,9 +111,10 @@ from __future__ import annotations
 
 import math
 import time
-from typing import Any, ClassVar
+from typing import Any, ClassVar, NamedTuple
 
 import numpy as np
+import numpy.typing as npt
 
 from mpc_acc.approach.headway import Headway
 from mpc_acc.controllers.base import Command, Controller, ControllerConfig, Observation
@@ -138,11 +139,13 @@ from mpc_acc.controllers.mpc_qp.paths import (
     QpSolversPath,
 )
 from mpc_acc.controllers.mpc_qp.plan import Plan
-from mpc_acc.controllers.mpc_qp.solution import SolvePath, SolveStatus, Stage
+from mpc_acc.controllers.mpc_qp.solution import Solution, SolvePath, SolveStatus, Stage
 from mpc_acc.controllers.mpc_qp.warm import ActiveSet, SolutionMemory
 from mpc_acc.errors import ParameterError
 
 __all__ = ["MpcQpController", "Plan", "leader_prediction"]
+
+FloatArray = npt.NDArray[np.float64]
 
 _LEADER, _HELD, _LOST = LeaderStatus.LEADER, LeaderStatus.HELD, LeaderStatus.LOST
 _DEADLINE = SolveStatus.DEADLINE
@@ -160,6 +163,20 @@ PATH_COUNTERS = ("hits", "iterations", "polished", "handed_over", "cycles", "fac
 
 CALIBRATION_OBSERVATION = (0.0, 20.0, 0.0, 40.0, 20.0, 0.0)
 """``(t, v, a, gap, v_l, a_l)`` of the QP the interior point's iteration cost is measured on."""
+
+
+class _Solved(NamedTuple):
+    """A step's solve and the step data its :class:`Plan` takes (built from it on demand)."""
+
+    solution: Solution
+    v_l: FloatArray
+    a_l: FloatArray
+    t: FloatArray
+    h: FloatArray
+    t0: float
+    t_rem: float
+    leader: bool
+    headway_params: tuple[float, float, float, float]
 
 
 def _command(jerk: float, mode: str, ok: bool, info: dict[str, Any]) -> Command:
@@ -238,6 +255,8 @@ class MpcQpController(Controller):
 
     name = "mpc-qp"
     Options: ClassVar[type[MpcQpOptions]] = MpcQpOptions
+    _last_solved: _Solved | None
+    _last_built: Plan | None
 
     def __init__(self, config: ControllerConfig) -> None:
         super().__init__(config)
@@ -343,7 +362,14 @@ class MpcQpController(Controller):
     @property
     def last_plan(self) -> Plan | None:
         """The newest successful plan of :meth:`step` (None before the first)."""
-        return self._last_plan
+        return self._last_plan()
+
+    def _last_plan(self) -> Plan | None:
+        """The last step's plan, built from its solve on first use (most steps only need its first jerk)."""
+        built = self._last_built
+        if built is None and self._last_solved is not None:
+            built = self._last_built = self._plan_from(self._last_solved)
+        return built
 
     @property
     def parametric_maps(self) -> tuple[ParametricMap, ...]:
@@ -395,7 +421,9 @@ class MpcQpController(Controller):
     def reset_state(self) -> None:
         """Forget the approach, the last plan and the held leader (the solver's warm start stays)."""
         self._engagement.reset()
-        self._last_plan: Plan | None = None
+        # The last successful step's solve (_Solved) and its Plan, built only when asked for.
+        self._last_solved = None
+        self._last_built = None
         self._last_plan_step = 0
         self._step_no = 0
         self._leader.reset()
@@ -486,15 +514,15 @@ class MpcQpController(Controller):
             dx_l, v_l1, a_l1 = leader_state(v_l, a_l, dt, self.options.leader_accel_time)
             gap, v_l, a_l = gap + dx_l - dx, v_l1, a_l1
             t_rem = self._engagement.peek(t1, v1 - v_l, gap - self._hw(v_l, v_l))
-        prev = self._last_plan if self._last_plan is not None and self._last_plan.ok else None
+        prev = self._last_plan() if self._data.needs_prev else None
         kept = [(path, name, getattr(path, name)) for path, name in self._counters]
         self._memory.hard_at = math.nan
         self._data.deadline = time.perf_counter() + self._solve_budget
         try:
-            plan = self._plan(t1, v1, a1, gap, v_l, a_l, leader, t_rem, v_set, prev)
-            ok = plan.ok
+            sol = self._solve(t1, v1, a1, gap, v_l, a_l, leader, t_rem, v_set, prev).solution
+            ok = sol.ok
             soft = self.paths.get("banded_soft")
-            if ok and plan.status is _IPM and isinstance(soft, BandedSoftPath):
+            if ok and sol.status is _IPM and isinstance(soft, BandedSoftPath):
                 # The interior point's answer is the optimum to its tolerance; the exact solve of
                 # the active set its dual shows, when it passes the certificate within
                 # PREPARE_POLISH_TRIES candidates, leaves that set for the next step's soft path.
@@ -520,23 +548,34 @@ class MpcQpController(Controller):
 
     def _plan(self, t0: float, v0: float, a0: float, gap0: float, v_l: float, a_l: float,
               leader: bool, t_rem: float, v_set: float, prev: Plan | None) -> Plan:
+        return self._plan_from(self._solve(t0, v0, a0, gap0, v_l, a_l, leader, t_rem, v_set, prev))
+
+    def _solve(self, t0: float, v0: float, a0: float, gap0: float, v_l: float, a_l: float,
+               leader: bool, t_rem: float, v_set: float, prev: Plan | None) -> _Solved:
+        """Solve the step's QP: what its :class:`Plan` is made of (:meth:`_plan_from`)."""
         step = self._data
         self._chain.learn()  # a lesson of the last step that no idle() took: before the data change
         step.begin(t0, v0, a0, gap0, v_l, a_l, leader, t_rem, v_set, prev)
-        status, ok, z, vl, al, iterations, solve_time_s = self._chain.solve(step)
-        N = self._N
+        sol = self._chain.solve(step)
+        vl, al = sol.v_l, sol.a_l
+        if vl is None or al is None:  # (a path gives both or neither)
+            vl, al = step.vl, step.al
+        return _Solved(sol, vl, al, step.tk, step.hs, step.t0, step.t_rem, leader, step.headway_params)
+
+    def _plan_from(self, solved: _Solved) -> Plan:
+        """The plan of a solve (views of its arrays; NaN without a solution)."""
+        sol, vl, al, tk, hs, t0, t_rem, leader, headway_params = solved
+        N, z = self._N, sol.z
         if z is not None:
             nx, iu = self._nx, self._iu
             gap, v, a, jerk = z[0:nx:3], z[1:nx:3], z[2:nx:3], z[iu:iu + N]
         else:
             nanv = np.full(N + 1, np.nan)
             gap, v, a, jerk = nanv, nanv, nanv, np.full(N, np.nan)
-        if vl is None:
-            vl, al = step.vl, step.al
         return Plan.fast(
-            t=step.tk, gap=gap, v=v, a=a, jerk=jerk, v_l=vl, a_l=al, h=step.hs, t0=step.t0,
-            t_rem=step.t_rem, mode="follow" if leader else "cruise", status=status, ok=ok,
-            iterations=iterations, solve_time_s=solve_time_s, headway_params=step.headway_params,
+            t=tk, gap=gap, v=v, a=a, jerk=jerk, v_l=vl, a_l=al, h=hs, t0=t0,
+            t_rem=t_rem, mode="follow" if leader else "cruise", status=sol.status, ok=sol.ok,
+            iterations=sol.iterations, solve_time_s=sol.solve_time_s, headway_params=headway_params,
         )
 
     # ------------------------------------------------------------------ step
@@ -568,40 +607,43 @@ class MpcQpController(Controller):
         lost = mem.lost_speed
         v_set = cfg.v_set if kind is not _LOST or lost is None else min(cfg.v_set, lost)
 
-        plan: Plan | None = None
+        solved: _Solved | None = None
         err = ""
         if v0 is None or a0 is None:
             err = "non-finite follower state"
         else:
-            prev = self._last_plan if self._last_plan is not None and self._last_plan.ok else None
+            prev = self._last_plan() if self._data.needs_prev else None
             self._data.deadline = t_start + self._solve_budget
             try:
-                plan = self._plan(obs.t, v0, a0, gap, v_l, a_l, leader, t_rem, v_set, prev)
+                solved = self._solve(obs.t, v0, a0, gap, v_l, a_l, leader, t_rem, v_set, prev)
             except Exception as exc:  # a solver problem must never escape step()
                 err = f"{type(exc).__name__}: {exc}"
-                plan = None
+                solved = None
             finally:
                 self._data.deadline = math.inf  # plan() and other callers have no budget
         a_now = a0 if a0 is not None else 0.0
         v_now = v0 if v0 is not None else 0.0
         t_arr = eng.t_arrival if (leader and eng.t_arrival is not None) else math.nan
         info: dict[str, Any]
-        if plan is not None:
-            info = {"t_arrival": t_arr, "t_rem": t_rem, "leader": kind, "solve_time_s": plan.solve_time_s,
-                    "status": plan.status, "iterations": plan.iterations, "h": self._data.h}
+        sol = solved.solution if solved is not None else None
+        if sol is not None:
+            info = {"t_arrival": t_arr, "t_rem": t_rem, "leader": kind, "solve_time_s": sol.solve_time_s,
+                    "status": sol.status, "iterations": sol.iterations, "h": self._data.h}
         else:
             info = {"t_arrival": t_arr, "t_rem": t_rem, "leader": kind, "solve_time_s": 0.0, "status": err,
                     "iterations": None, "h": math.nan}
 
-        if plan is not None and plan.ok:
-            self._last_plan, self._last_plan_step = plan, self._step_no
+        if sol is not None and sol.ok:
+            # The plan itself is built only when asked for (last_plan, a fallback, a speed-dependent
+            # jerk limit): most steps need only its first jerk, z[iu] (the plan's jerk[0]).
+            self._last_solved, self._last_built, self._last_plan_step = solved, None, self._step_no
             mode = "follow" if leader else "cruise"
             info["mode"] = mode
-            jerk = self._clip(float(plan.jerk[0]), v_now, a_now)
+            jerk = self._clip(float(sol.z[self._iu]), v_now, a_now)  # type: ignore[index]
             self._next = (obs.t, v_now, a_now, gap, v_l, a_l, leader, v_set, jerk)  # a plan: v, a finite
             return _command(jerk, mode, True, info)
 
-        if plan is not None and plan.status == _DEADLINE:
+        if sol is not None and sol.status == _DEADLINE:
             self.deadline_misses += 1  # in time, but no optimum: not a solver failure
         else:
             self.failures += 1
@@ -614,7 +656,7 @@ class MpcQpController(Controller):
 
     def _fallback(self, t: float, v: float, a: float, gap: float, v_l: float) -> float:
         """Previous plan shifted, else the bounded braking law."""
-        prev = self._last_plan
+        prev = self._last_plan()
         if prev is not None and prev.ok and self._step_no - self._last_plan_step < self._N:
             idx = int(np.searchsorted(prev.t, t - prev.t0 + 1e-9, side="right")) - 1
             if 0 <= idx < self._N and math.isfinite(float(prev.jerk[idx])):

@@ -128,6 +128,8 @@ class StepData:
         lim = config.limits
         self.a_min, self.a_max = lim.a_min, lim.a_max
         self.jl_const = lim.jerk_is_constant
+        self.needs_prev = not self.jl_const
+        """Whether :meth:`begin` reads the last plan (the speed-dependent jerk limit's planned speeds)."""
         self.jl0 = float(lim.jerk_values[0])
         self.headway = Headway.from_config(config)
         self.headway_params = self.headway.params

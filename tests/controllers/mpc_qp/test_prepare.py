@@ -84,7 +84,7 @@ def test_the_predicted_observation_is_the_one_that_comes():
     ctrl = make_controller("mpc-qp", sc.config_for("mpc-qp"))
     inner = ctrl.inner
     predicted, seen = {}, {}
-    plan, step = inner._plan, inner.step
+    plan, step = inner._solve, inner.step
 
     def preparing(t0, v0, a0, gap0, v_l, a_l, *rest, plan=plan):
         predicted[round(t0, 9)] = (v0, a0, gap0, v_l, a_l)
@@ -92,14 +92,14 @@ def test_the_predicted_observation_is_the_one_that_comes():
 
     def stepping(obs, step=step):
         seen[round(obs.t, 9)] = (obs.v, obs.a, obs.gap, obs.v_l, obs.a_l)
-        inner._plan = plan  # the step's own solve is not recorded
+        inner._solve = plan  # the step's own solve is not recorded
         try:
             return step(obs)
         finally:
-            inner._plan = preparing
+            inner._solve = preparing
 
     inner.step = stepping
-    inner._plan = preparing
+    inner._solve = preparing
     res = simulate(sc, ctrl)
     assert res.solver["shield_overrides"] + res.solver["emergencies"] > 0
     dt = sc.config.dt
@@ -124,7 +124,7 @@ def test_a_failed_preparation_leaves_the_next_step_to_its_own_solve(monkeypatch)
     sc = load_scenario(shipped_path("stop_and_go"), ["simulation.duration=30", "controller.options.step_budget=0"])
     ctrl = make_controller("mpc-qp", sc.config_for("mpc-qp"))
     inner = ctrl.inner
-    plan = inner._plan
+    plan = inner._solve
     calls = {"prepare": 0}
 
     def failing_prepare(nxt, sent, inner=inner):
@@ -133,11 +133,11 @@ def test_a_failed_preparation_leaves_the_next_step_to_its_own_solve(monkeypatch)
         def broken(*args, **kw):
             raise FloatingPointError("injected")
 
-        inner._plan = broken
+        inner._solve = broken
         try:
             type(inner)._prepare(inner, nxt, sent)
         finally:
-            inner._plan = plan
+            inner._solve = plan
 
     monkeypatch.setattr(inner, "_prepare", failing_prepare)
     res = simulate(sc, ctrl)
