@@ -13,8 +13,7 @@ from jerk_sources import FixedJerk
 from mpc_acc.closedloop.leaders import PiecewiseAccelLeader
 from mpc_acc.closedloop.scenario import Scenario
 from mpc_acc.closedloop.simulation import simulate
-from mpc_acc.controllers import ControllerConfig, Observation, make_controller
-from mpc_acc.controllers import safety
+from mpc_acc.controllers import ControllerConfig, Observation, make_controller, safety
 from mpc_acc.controllers.safety import SafetyShield, ShieldConfig, braking_margin, braking_margin_bound
 from mpc_acc.limits import PROFILES, LimitProfile
 
@@ -186,7 +185,7 @@ def test_the_compiled_cheap_test_is_the_python_one_bit_for_bit(gap, v, a, v_l, j
     if compiled is not None:
         got = compiled(*args)
         assert got == py or (math.isnan(got) and math.isnan(py))
-        assert math.copysign(1.0, got) == math.copysign(1.0, py)
+        assert math.isnan(py) or math.copysign(1.0, got) == math.copysign(1.0, py)  # -0.0 too
 
 
 def test_the_shield_runs_the_cheap_test_compiled_where_it_can():

@@ -287,7 +287,7 @@ class MpcQpController(Controller):
             # A speed-dependent jerk limit moves the jerk bounds every step: no map then.
             if o.banded and o.parametric and self._jl_const:
                 parametric = self.paths["parametric"] = ParametricPath(self._data, self._memory, banded,
-                                                                        o.leader_accel_time)
+                                                                        o.leader_accel_time, o.ipm_compiled)
             # A typical QP to compile or load the kernels on now, not in the loop's first steps.
             typical = self._typical_step(config, o, tg_plan) if o.fast_path or o.banded else None
             if o.fast_path and typical is not None:
@@ -639,7 +639,8 @@ class MpcQpController(Controller):
             self._last_solved, self._last_built, self._last_plan_step = solved, None, self._step_no
             mode = "follow" if leader else "cruise"
             info["mode"] = mode
-            jerk = self._clip(float(sol.z[self._iu]), v_now, a_now)  # type: ignore[index]
+            jl = self._jl0 if self._jl_const else cfg.limits.jerk_limit_at(max(v_now, 0.0))  # (_clip, inline)
+            jerk = clip_jerk(float(sol.z[self._iu]), a_now, jl, cfg)  # type: ignore[index]
             self._next = (obs.t, v_now, a_now, gap, v_l, a_l, leader, v_set, jerk)  # a plan: v, a finite
             return _command(jerk, mode, True, info)
 

@@ -38,7 +38,6 @@ import scipy.sparse as sp
 from mpc_acc.approach.headway import Headway
 from mpc_acc.controllers.base import ControllerConfig
 from mpc_acc.controllers.common.horizon import (
-    horizon_length,
     speed_floor,
     stage_lengths,
     stage_times,
@@ -60,7 +59,7 @@ try:  # scipy's compiled CSC mat-vec kernel (private, stable for years); see Ste
 except ImportError:  # pragma: no cover
     _csc_matvec = None
 
-_BOUNDS, _MATRICES = Stage.BOUNDS, Stage.MATRICES
+_GRID, _BOUNDS, _MATRICES = Stage.GRID, Stage.BOUNDS, Stage.MATRICES
 _CACHE_GRIDS = 8  # grids kept (the shrinking approach horizon makes one per step)
 _CACHE_P = 16  # P value vectors kept
 
@@ -155,6 +154,8 @@ class StepData:
         self.P_cache: dict[tuple[float, int, float], FloatArray] = {}
         """P values by ``(T_h, n_track, vq)`` (compared by identity downstream: a hit is the same array)."""
         T0 = N * self.dt
+        self._NT = T0  # N dt: the shortest horizon
+        self._regulate_inside, self._slope_step = options.regulate_inside, options.slope_speed_step
         self._set_h_values(self._stage_lengths(T0))
         self.A.data[:] = self.A_vals[L.A_order]
         self.A_key = T0
@@ -182,36 +183,46 @@ class StepData:
     def begin(self, t0: float, v0: float, a0: float, gap0: float, v_l: float, a_l: float, leader: bool,
               t_rem: float, v_set: float, prev: Any) -> None:
         """Start a step: the grid (``Stage.GRID``); ``prev`` is the last good plan or None."""
-        o, N, dt = self.options, self.N, self.dt
-        t_rem = max(0.0, float(t_rem)) if leader else 0.0
-        if t_rem < N * dt and o.regulate_inside:
-            # The arrival lies inside the fixed N dt horizon: regulate on every stage
-            # (t_rem = 0) rather than tracking from the arrival on, whose weights (and so
-            # P) would change every step of the last N dt of each approach.
+        N, NT = self.N, self._NT
+        if leader:
+            # max(0.0, t_rem), then max(t_rem, N dt) (horizon_length), in the builtins' order
+            # (also for -0.0 and NaN), written out: this runs every step.
+            t_rem = float(t_rem)
+            if not t_rem > 0.0:
+                t_rem = 0.0
+            if t_rem < NT and self._regulate_inside:
+                # The arrival lies inside the fixed N dt horizon: regulate on every stage
+                # (t_rem = 0) rather than tracking from the arrival on, whose weights (and so
+                # P) would change every step of the last N dt of each approach.
+                t_rem = 0.0
+            T_h = NT if NT > t_rem else t_rem
+        else:
             t_rem = 0.0
-        T_h = horizon_length(t_rem, N, dt) if leader else N * dt
-        hs, tk, reach, h, t_end = self.grid(T_h)
+            T_h = NT
+        g = self._grid_cache.get(T_h)
+        hs, tk, reach, h, t_end = g if g is not None else self.grid(T_h)
         # The headway S(v, v_l) of Eq. 12 is quadratic in v. The target point of every
         # tracked stage is exact, (v_l, S(v_l, v_l)) in z_ref, and the penalty is on the
         # deviation from the tangent there, gap - S - c (v - v_l). Its slope c =
         # tau_d + v_q / d uses one speed v_q for the whole horizon: the current leader speed
         # rounded to slope_speed_step, so that P (whose refactorisation costs ~30 us) only
         # changes when v_q moves a step; 0 uses each stage's predicted leader speed.
-        step = o.slope_speed_step
+        step = self._slope_step
         if not leader:
             vq = -1.0
         elif step > 0.0:
-            vq = round(max(v_l, 0.0) / step) * step
+            vq = round((0.0 if 0.0 > v_l else v_l) / step) * step  # max(v_l, 0.0), written out
         else:
             vq = math.nan  # per stage
         n_track = untracked_stages(tk, t_rem) if leader and t_rem > 0.0 else 0
         self.t0, self.v0, self.a0, self.gap0, self.v_l, self.a_l = t0, v0, a0, gap0, v_l, a_l
         self.leader, self.t_rem, self.v_set, self.prev = leader, t_rem, v_set, prev
-        self.T_h, self.hs, self.tk, self.reach, self.h, self.t_end, self.uniform = T_h, hs, tk, reach, h, t_end, h == dt
+        self.T_h, self.hs, self.tk, self.reach, self.h, self.t_end, self.uniform = T_h, hs, tk, reach, h, t_end, \
+            h == self.dt
         self.vq, self.n_track = vq, n_track
         self.fast_ok = leader and n_track == N - 1 and self.fast_enabled
         self.param_key = None
-        self.stage = Stage.GRID
+        self.stage = _GRID
 
     def advance(self, stage: Stage) -> None:
         """Build the step up to ``stage``."""

@@ -957,11 +957,21 @@ def _violation(gap: Any, v: Any, a: Any, u: Any, a_lo: Any, a_hi: Any, jl: Any, 
     return -1
 
 
+def _nonpositive(x: Any, n: int) -> bool:
+    # Whether x[:n] <= 0 everywhere, False at a NaN: float(np.maximum.reduce(x[:n])) <= 0 (n > 0), the
+    # parametric maps' certificate, without numpy's dispatch (~1 us of a ~16 us step).
+    for i in range(n):
+        if not x[i] <= 0.0:
+            return False
+    return True
+
+
 def kernels() -> SimpleNamespace:
     """The compiled functions, compiled or loaded on first call.
 
     The callers' (``solve_qp``, ``candidates``, ``soft_search``, ``closed_form``,
-    ``stage_end_speeds``: the speed floor's loop) and parts the tests check
+    ``stage_end_speeds``: the speed floor's loop, ``nonpositive``: the parametric
+    maps' certificate) and parts the tests check
     (``band_lu``, ``band_lu_from``, ``band_solve``, ``ric_factor``, ``ric_solve``,
     ``regulator``, ``violation``).
     """
@@ -976,14 +986,14 @@ def kernels() -> SimpleNamespace:
                      "_band_solve", "_ric_factor", "_ric_solve", "_ratio", "_max_abs", "_residuals", "_solve",
                      "_solve_qp", "_rows", "_wrong_signs", "untangle", "_update", "_restart_at", "_guess",
                      "_candidates", "_soft_search", "_jerk_coefficients", "_regulator", "_violation", "_closed_form",
-                     "stage_end_speeds"):
+                     "stage_end_speeds", "_nonpositive"):
             g[name] = jit(g[name])
         _KERNELS = SimpleNamespace(solve_qp=g["_solve_qp"], candidates=g["_candidates"],
                                    soft_search=g["_soft_search"], closed_form=g["_closed_form"],
                                    band_lu=g["_band_lu"], band_lu_from=g["_band_lu_from"], band_solve=g["_band_solve"],
                                    ric_factor=g["_ric_factor"], ric_solve=g["_ric_solve"],
                                    regulator=g["_regulator"], violation=g["_violation"],
-                                   stage_end_speeds=g["stage_end_speeds"])
+                                   stage_end_speeds=g["stage_end_speeds"], nonpositive=g["_nonpositive"])
     return _KERNELS
 
 

@@ -175,7 +175,7 @@ class ParametricMap:
     def __post_init__(self) -> None:
         object.__setattr__(self, "W", self.Wt.T)
 
-    def evaluate(self, th: FloatArray, th_norm: float) -> FloatArray | None:
+    def evaluate(self, th: FloatArray, th_norm: float, nonpositive: Any = None) -> FloatArray | None:
         """``W theta`` when every check row holds (the plan is the QP's optimum), else None.
 
         Parameters
@@ -184,12 +184,19 @@ class ParametricMap:
             :func:`theta`.
         th_norm : float
             Its 1-norm (bounds the equality rows' residual).
+        nonpositive : callable, optional
+            ``nonpositive(x, n)``: whether ``x[:n] <= 0`` everywhere, False at a NaN
+            (the compiled test, :func:`~mpc_acc.controllers.mpc_qp.kernels.kernels`);
+            numpy's by default. The same decision either way.
         """
         if not self.eq_residual * th_norm <= ROW_TOL:
             return None
         out: FloatArray = self.W.dot(th)
         # NaN anywhere in the checks fails the comparison.
-        if not float(np.maximum.reduce(out[:self.n_check])) <= 0.0:
+        if nonpositive is not None:
+            if not nonpositive(out, self.n_check):
+                return None
+        elif not float(np.maximum.reduce(out[:self.n_check])) <= 0.0:
             return None
         return out
 

@@ -6,7 +6,7 @@ import math
 
 import numpy as np
 import pytest
-from hypothesis import given, settings
+from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 
 from mpc_acc.controllers.common.prediction import ACCEL_TIME, STOP_TOL, leader_prediction, leader_state
@@ -97,6 +97,9 @@ def test_speed_stop_test_is_minjerks_end_point():
 @settings(max_examples=200, deadline=None)
 @given(v=st.floats(0.0, 40.0), a=st.floats(-6.0, 3.0), t=st.floats(0.0, 60.0))
 def test_speed_and_time_stop_tests_agree_up_to_rounding_away_from_the_stop(v, a, t):
+    # A subnormal deceleration is its own "stop": a t underflows (v = 0, a = -5e-324, t = 0.5:
+    # v + a t rounds to -0.0, still braking by the speed test, while the time test's stop is at 0).
+    assume(a == 0.0 or abs(a) >= 1e-300)
     xs, vs, as_ = leader_state(v, a, t, stop_test="speed")
     xt, vt, at = leader_state(v, a, t, stop_tol=0.0)
     assert xs == pytest.approx(xt, rel=1e-12, abs=1e-9)

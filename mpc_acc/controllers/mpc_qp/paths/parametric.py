@@ -19,7 +19,7 @@ import numpy as np
 import numpy.typing as npt
 
 from mpc_acc.controllers.common.prediction import leader_prediction
-from mpc_acc.controllers.mpc_qp import parametric
+from mpc_acc.controllers.mpc_qp import kernels, parametric
 from mpc_acc.controllers.mpc_qp.data import StepData
 from mpc_acc.controllers.mpc_qp.parametric import ParametricMap
 from mpc_acc.controllers.mpc_qp.paths.banded import BandedPath
@@ -47,6 +47,8 @@ class ParametricPath:
         The banded path, whose factors the maps are built from.
     t_accel : float
         Longest predicted acceleration phase of the leader [s].
+    compiled : bool, optional
+        Test the maps' certificate with the compiled kernel (the same decisions).
 
     Attributes
     ----------
@@ -59,8 +61,11 @@ class ParametricPath:
     stage: ClassVar[Stage] = Stage.GRID
     status: ClassVar[SolveStatus] = SolveStatus.PARAMETRIC
 
-    def __init__(self, step: StepData, memory: SolutionMemory, banded: BandedPath, t_accel: float) -> None:
+    def __init__(self, step: StepData, memory: SolutionMemory, banded: BandedPath, t_accel: float,
+                 compiled: bool = False) -> None:
         self._step = step
+        # The maps' certificate compiled (kernels.nonpositive), loaded now, not in the loop.
+        self._nonpositive = kernels.kernels().nonpositive if compiled and kernels.AVAILABLE else None
         self._memory = memory
         self._banded = banded
         self._t_accel = t_accel
@@ -79,7 +84,9 @@ class ParametricPath:
             return None
         if a0 < 0.0 and step.speed_floor() is not None:  # (no floor without a deceleration)
             return None
-        v_l = max(step.v_l, 0.0)
+        v_l = step.v_l
+        if 0.0 > v_l:  # max(v_l, 0.0), written out
+            v_l = 0.0
         a_l = step.a_l
         reg = parametric.regime(v_l, a_l, step.t_end, self._t_accel)
         if reg is None:
@@ -97,7 +104,7 @@ class ParametricPath:
                 continue
             if th is None:
                 th, th_norm = parametric.theta(step.gap0, step.v0, a0, v_l, a_l)
-            out = pm.evaluate(th, th_norm)
+            out = pm.evaluate(th, th_norm, self._nonpositive)
             if out is not None:
                 break
         else:
