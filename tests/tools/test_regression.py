@@ -30,7 +30,13 @@ answered exactly: 2 -> 0, 1 -> 0 and 3 -> 1 interior-point steps), the others by
 more parametric answers and fewer banded ones; the preparation's exact solve of the
 active set a prepared interior-point answer shows changed no array, and only
 leader_brake/decel5's counts (interior point 2 -> 1, soft banded 34 -> 2, banded 16 -> 49:
-its emergency steps, whose commands the shield replaces). Regenerate it only for an
+its emergency steps, whose commands the shield replaces); the parametric map of each
+prepared banded answer built at once (``prepare_maps``: the next step, whose QP the
+preparation predicted, is answered by it) moved 16 mpc-qp runs: udds by 6.8e-6, us06 by
+4.0e-7, udds at dt = 0.2 by 1.6e-7, us06 at dt = 0.2 by 7.1e-8 (steps the banded paths
+answered now answered by maps, each within the certificate's row tolerance of 1e-7: the
+first jerks within 4e-6 of an exact solve, as the banded paths' are), the rest by at most
+5.7e-14, with more parametric answers (udds 29 -> 75 of 100). Regenerate it only for an
 intended change of behaviour, and say why in the commit::
 
     python scripts/regression.py --duration 10 --out tests/data/regression_10s.npz

@@ -56,14 +56,16 @@ class SolveChain:
                 return sol
         raise AssertionError("the last solve path always answers")  # pragma: no cover
 
-    def learn(self) -> bool:
+    def learn(self, eager: bool = False) -> bool:
         """Teach the parametric path the last solve's banded answer, if one is pending.
 
         Must run before the step's QP is rebuilt for the next observation (its data
-        are read). Returns whether there was one.
+        are read). ``eager``: build its map now (the answer of a prepared, predicted
+        QP), not only once a second solve was answered by the same system. Returns
+        whether there was one.
         """
         step, self._pending = self._pending, None
         if step is None or self.parametric is None:
             return False
-        self.parametric.learn(step)
+        self.parametric.learn(step, eager)
         return True

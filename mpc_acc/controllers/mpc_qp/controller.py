@@ -493,7 +493,7 @@ class MpcQpController(Controller):
         nxt, self._next = self._next, None
         if nxt is not None and self.options.prepare:
             self._prepare(nxt, sent)
-            self._chain.learn()
+            self._chain.learn(eager=self.options.prepare_maps)
 
     def _prepare(self, nxt: tuple[float, float, float, float, float, float, bool, float, float],
                  sent: Command | None) -> None:

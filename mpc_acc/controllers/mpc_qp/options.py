@@ -110,6 +110,12 @@ class RealTime(Options):
         "active set and warm start (when only the interior point answers it, the exact solve of the set its "
         "dual shows too): on us06 the steps that reach the interior point go from 94 to 27 of 6,000 (the idle "
         "time is one more solve a step); off: each step starts from the last answer")
+    prepare_maps: bool = option(
+        True, doc="with prepare, build the parametric map of the prepared QP's banded answer at once (idle "
+        "time, 0.2-0.5 ms at N = 50), instead of after two consecutive steps answered by the same system: the "
+        "next step, whose QP the preparation predicted, is then answered by the map (measured on udds: "
+        "11,451 -> 12,493 of 13,690 parametric steps, each within the certificate's tolerance as the banded "
+        "answers are); off: maps only from two steps alike")
     ipm_max_iter: int = option(
         100, lo=1, doc="iteration cap of the banded interior point (solver 'ipm'), with the time budget's cap; "
         "it converges in 5-16 iterations warm-started, 9-30 cold, up to 41 on the hardest QPs of 2000 "

@@ -50,7 +50,9 @@ def test_prepared_runs_are_the_same_runs_with_fewer_interior_point_steps(scenari
     # 22 -> 8; leader_brake at 4 m/s^2: 6 -> 1). (Not at 5 m/s^2 past 18 s: the follower stops
     # there, and the plant's standstill rule, a negative acceleration reset to zero when the speed
     # reaches zero within a step, turns a 1e-10 difference into a 0.03 m/s^3 one.)
-    on, c_on, s_on = _run(scenario, *overrides, prepare=True)
+    # prepare_maps off: the preparation's warm start alone (its maps answer steps the banded path
+    # answered, within the certificate's tolerance: test_prepared_maps_answer_within_the_certificate).
+    on, c_on, s_on = _run(scenario, *overrides, "controller.options.prepare_maps=false", prepare=True)
     off, c_off, s_off = _run(scenario, *overrides, prepare=False)
     assert c_on.prepared == len(s_on) and c_off.prepared == 0 and c_on.prepare_failures == 0
     assert c_on.failures == c_off.failures == 0
@@ -199,3 +201,65 @@ def test_a_step_whose_prepared_qp_no_exact_solve_found_goes_to_the_interior_poin
     np.testing.assert_array_equal(a.jerk_cmd, b.jerk_cmd)
     assert sa["skipped"] > 5 and sb["skipped"] == 0
     assert sa["candidates"] + sa["skipped"] <= sb["candidates"]
+
+
+def _exact_first_jerk(ref, obs, t_rem):
+    """The first jerk of the QP's exact optimum at ``obs`` (Clarabel at 1e-12 on the QP mpc-qp builds)."""
+    import warnings
+
+    import qpsolvers
+    import scipy.sparse as sp
+
+    ref.plan(obs, t_rem=t_rem)
+    step = ref.data
+    P, A, q, lb, ub = step.P.toarray(), step.A.toarray(), step.q, step.lbd, step.ubd
+    eq = lb == ub
+    fin_u, fin_l = (ub < 1e20) & ~eq, (lb > -1e20) & ~eq
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        x = qpsolvers.solve_qp(sp.csc_matrix(P), q, sp.csc_matrix(np.vstack([A[fin_u], -A[fin_l]])),
+                               np.concatenate([ub[fin_u], -lb[fin_l]]), sp.csc_matrix(A[eq]), lb[eq],
+                               solver="clarabel", tol_gap_abs=1e-12, tol_gap_rel=1e-12, tol_feas=1e-12,
+                               max_iter=500)
+    return float((x + step.z_ref)[ref.layout.iu])
+
+
+def test_prepared_maps_answer_within_the_certificate():
+    # prepare_maps builds the map of each prepared banded answer at once, so the next step, whose
+    # QP the preparation predicted, is answered by it: more parametric steps behind the braking
+    # leader. Each answer is still its own QP's optimum within the certificate's row tolerance
+    # (ROW_TOL = 1e-7): every step's first jerk against the exact optimum of the same QP (an
+    # independent solver at 1e-12), as close as the banded paths' answers are without the maps
+    # (2e-6 measured on this run, 4e-6 on us06).
+    import dataclasses
+
+    from mpc_acc.controllers.mpc_qp.controller import MpcQpController
+
+    pytest.importorskip("clarabel")
+    runs = {}
+    for maps in (True, False):
+        sc = load_scenario(shipped_path("leader_brake"), ["simulation.duration=20", "controller.options.step_budget=0",
+                                                          f"controller.options.prepare_maps={str(maps).lower()}"])
+        ctrl = make_controller("mpc-qp", sc.config_for("mpc-qp"))
+        inner, rec = ctrl.inner, []
+        step = inner.step
+
+        def recording(obs, step=step, inner=inner, rec=rec):
+            cmd = step(obs)
+            rec.append((obs, cmd.info["t_rem"], float(inner.last_plan.jerk[0]), cmd.info["status"]))
+            return cmd
+
+        inner.step = recording
+        runs[maps] = (simulate(sc, ctrl), rec)
+    (on, rec_on), (off, rec_off) = runs[True], runs[False]
+    hits = [sum(r[3] == SolveStatus.PARAMETRIC for r in rec) for rec in (rec_on, rec_off)]
+    assert hits[0] > hits[1] + 20
+    cfg = sc.config_for("mpc-qp")
+    only_ipm = {"banded": 0, "fast_path": 0, "parametric": 0, "kkt_cache": 0, "step_budget": 0.0, "shield": False,
+                "prepare": False}
+    ref = MpcQpController(dataclasses.replace(cfg, solver="ipm", options={**dict(cfg.options), **only_ipm}))
+    errors = [abs(j - _exact_first_jerk(ref, obs, t_rem)) for obs, t_rem, j, _ in rec_on]
+    assert max(errors) <= 1e-5
+    for key in ("min_gap", "rms_jerk"):
+        assert abs(on.metrics[key] - off.metrics[key]) <= 1e-3
+    assert on.metrics["collisions"] == off.metrics["collisions"]

@@ -66,6 +66,8 @@ class ParametricPath:
         self._step = step
         # The maps' certificate compiled (kernels.nonpositive), loaded now, not in the loop.
         self._nonpositive = kernels.kernels().nonpositive if compiled and kernels.AVAILABLE else None
+        if self._nonpositive is not None:
+            self._nonpositive(np.zeros(1), 1)  # its machine code for the maps' arrays, loaded now
         self._memory = memory
         self._banded = banded
         self._t_accel = t_accel
@@ -117,8 +119,11 @@ class ParametricPath:
         mem.active, mem.stable = pm.active, (T_h, pm.Px)
         return Solution(_PARAMETRIC, True, zs, vl, al, 0, time.perf_counter() - t1)
 
-    def learn(self, step: StepData) -> None:
-        """After a banded solve of this step: build its map when the same system answered the last step too."""
+    def learn(self, step: StepData, eager: bool = False) -> None:
+        """After a banded solve of this step: build its map when the same system answered the last step too.
+
+        ``eager``: build it in any case (the solve of a prepared QP, which predicts the next step's).
+        """
         key = step.param_key
         active = self._memory.active
         if key is None or active is None:
@@ -127,7 +132,7 @@ class ParametricPath:
         lower, upper = active
         seen = (key, Px, lower.tobytes() + upper.tobytes())
         prev, self._seen = self._seen, seen
-        if prev is None or prev[0] != seen[0] or prev[1] is not Px or prev[2] != seen[2]:
+        if not eager and (prev is None or prev[0] != seen[0] or prev[1] is not Px or prev[2] != seen[2]):
             return
         if any(pm.key == key and pm.Px is Px and pm.active[0].tobytes() + pm.active[1].tobytes() == seen[2]
                for pm in self.maps):
