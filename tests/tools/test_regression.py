@@ -36,7 +36,9 @@ preparation predicted, is answered by it) moved 16 mpc-qp runs: udds by 6.8e-6, 
 4.0e-7, udds at dt = 0.2 by 1.6e-7, us06 at dt = 0.2 by 7.1e-8 (steps the banded paths
 answered now answered by maps, each within the certificate's row tolerance of 1e-7: the
 first jerks within 4e-6 of an exact solve, as the banded paths' are), the rest by at most
-5.7e-14, with more parametric answers (udds 29 -> 75 of 100). Regenerate it only for an
+5.7e-14, with more parametric answers (udds 29 -> 75 of 100); the maps of the leader's stop
+inside the horizon (``parametric.STOP + k``) moved leader_brake's mpc-qp runs (default, OSQP,
+dt = 0.2) by at most 3.8e-14 (parametric answers 53 -> 83 of 100). Regenerate it only for an
 intended change of behaviour, and say why in the commit::
 
     python scripts/regression.py --duration 10 --out tests/data/regression_10s.npz

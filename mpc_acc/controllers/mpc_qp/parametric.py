@@ -10,10 +10,14 @@ linear, and its right-hand side is affine in
     \theta = (1,\ g_0,\ v_0,\ a_0,\ v_l,\ a_l,\ v_l^2,\ v_l a_l,\ a_l^2)
 
 as long as the leader's predicted kinematics are linear in ``(v_l, a_l)``, i.e. no
-phase change of the prediction depends on them: a leader braking to a stop inside
-the horizon is the one case that is not (its stop time is ``v_l / -a_l``). The
-quadratic terms come from the target headway ``S(v_l, v_l)`` of Eq. 12 at the
-predicted leader speeds.
+phase change of the prediction depends on them. A leader braking to a stop inside
+the horizon is the case that is not (its stop time is ``v_l / -a_l``); for a fixed
+stage the stop lies in it is linear in ``(v_l, a_l, x_stop)``, the stop's distance,
+and such a map (regime ``STOP + k``, ``k`` the moving stage ends) has ``x_stop`` as a
+tenth parameter. The stage moves one back each step, so these maps are built from
+the preparation's answer for the next step (``prepare_maps``). The quadratic terms
+come from the target headway ``S(v_l, v_l)`` of Eq. 12 at the predicted leader
+speeds.
 
 So the optimum of the QP for that active set, its constraint rows, its dual and
 the optimality conditions are all ``W theta`` for one matrix ``W`` computed from
@@ -22,8 +26,8 @@ small matrix-vector product and one maximum: the plan is accepted only when ever
 check row is non-positive, and these rows are exactly the banded path's optimality
 conditions (every QP row within 1e-7, active bounds' multipliers of the right sign
 within 1e-9), so an accepted plan is the QP's optimum as before, to rounding.
-Anything else (a check fails, the leader stops inside the horizon, a bound or the
-grid changed) goes to the banded path, which finds the new active set.
+Anything else (a check fails, a bound or the grid changed, a stage end just short of
+the leader's stop) goes to the banded path, which finds the new active set.
 
 The per-step cost is linear in N (``W`` has ``O(N)`` rows and nine columns).
 """
@@ -54,8 +58,8 @@ except ImportError:  # pragma: no cover
 FloatArray = npt.NDArray[np.float64]
 BoolArray = npt.NDArray[np.bool_]
 
-__all__ = ["DUAL_TOL", "ROW_TOL", "THETA", "Factors", "ParametricMap", "build", "prediction_basis", "regime",
-           "theta"]
+__all__ = ["DUAL_TOL", "ROW_TOL", "STOP", "THETA", "Factors", "ParametricMap", "build", "prediction_basis", "regime",
+           "stop_distance", "stop_regime", "theta"]
 
 #: Names of the parameter vector's entries (``v_l`` is the leader speed floored at 0).
 THETA = ("1", "gap0", "v0", "a0", "v_l", "a_l", "v_l^2", "v_l*a_l", "a_l^2")
@@ -64,9 +68,13 @@ THETA = ("1", "gap0", "v0", "a0", "v_l", "a_l", "v_l^2", "v_l*a_l", "a_l^2")
 # (mpc_acc.controllers.mpc_qp.certificate): ROW_TOL, DUAL_TOL.
 
 PLAIN, CAPPED = 0, 1
+STOP = 2
+"""Regimes ``STOP + k``: the leader stops inside the horizon, moving at the first ``k`` stage ends
+and stopped at the others. Its prediction is then linear in ``(v_l, a_l, x_stop)``, ``x_stop``
+the stop's distance (the tenth parameter of such a map's theta)."""
 
 
-def regime(v: float, a_l: float, t_end: float, t_accel: float) -> int | None:
+def regime(v: float, a_l: float, t_end: float, t_accel: float, tk: FloatArray | None = None) -> int | None:
     """Which linear form the leader prediction over ``[0, t_end]`` takes, or None.
 
     Mirrors the branches of :func:`~mpc_acc.controllers.common.prediction.leader_prediction`:
@@ -85,6 +93,9 @@ def regime(v: float, a_l: float, t_end: float, t_accel: float) -> int | None:
         The last stage-end time of the grid [s].
     t_accel : float
         Longest predicted acceleration phase [s].
+    tk : ndarray, optional
+        The stage-end times: with them a stop inside the horizon is ``STOP + k``
+        (:func:`stop_regime`) instead of None.
 
     Returns
     -------
@@ -93,18 +104,43 @@ def regime(v: float, a_l: float, t_end: float, t_accel: float) -> int | None:
     if a_l > 0.0:
         return PLAIN if t_end < t_accel else CAPPED
     if a_l < 0.0 and not t_end < v / -a_l - STOP_TOL:
-        return None
+        return None if tk is None else stop_regime(v, a_l, tk)
     return PLAIN
+
+
+def stop_regime(v: float, a_l: float, tk: FloatArray) -> int | None:
+    """``STOP + k`` for a leader braking to a stop (``a_l < 0``), ``k`` its moving stage ends, or None.
+
+    The same comparisons as the stop branch of
+    :func:`~mpc_acc.controllers.common.prediction.leader_prediction`: stage end ``j``
+    is moving when ``tk[j] < t_stop - STOP_TOL``, and stopped at ``x_stop`` when
+    ``tk[j] >= t_stop``. A stage end in between (stopped, but short of ``x_stop``)
+    is None.
+    """
+    t_stop = v / -a_l
+    k = int(np.searchsorted(tk, t_stop - STOP_TOL, side="left"))  # tk[j] < t_stop - STOP_TOL for j < k
+    if k < tk.size and tk[k] < t_stop:
+        return None
+    return STOP + k
+
+
+def stop_distance(v: float, a_l: float) -> float:
+    """The stop's distance ``x_stop`` as the leader prediction computes it (``v t_s + a_l t_s^2 / 2``)."""
+    t_s = v / -a_l
+    return v * t_s + 0.5 * a_l * t_s * t_s
 
 
 def prediction_basis(
     predict: Any, tk: FloatArray, t_accel: float, which: int
-) -> tuple[tuple[FloatArray, FloatArray, FloatArray], tuple[FloatArray, FloatArray, FloatArray]]:
+) -> tuple[tuple[FloatArray, FloatArray, FloatArray], ...]:
     """The prediction's (x, v, a) per unit leader speed and per unit leader acceleration.
 
     Within one regime the prediction is linear in ``(v_l, a_l)``; the two unit
     responses are taken from the prediction function itself, so they cannot drift
-    from it.
+    from it. In a ``STOP + k`` regime it is linear in ``(v_l, a_l, x_stop)``: the
+    constant-acceleration kinematics at the first ``k`` stage ends, ``x_stop`` and
+    rest at the others (three responses; the tests compare them with the
+    prediction function).
 
     Parameters
     ----------
@@ -115,23 +151,35 @@ def prediction_basis(
     t_accel : float
         Longest predicted acceleration phase [s].
     which : int
-        ``PLAIN`` or ``CAPPED``.
+        ``PLAIN``, ``CAPPED`` or ``STOP + k``.
 
     Returns
     -------
     tuple
-        ``((x, v, a) for v_l = 1, a_l = 0), ((x, v, a) for v_l = 0, a_l = 1)``.
+        ``((x, v, a) for v_l = 1, a_l = 0), ((x, v, a) for v_l = 0, a_l = 1)``, and
+        in a stop regime ``(x, v, a) for x_stop = 1``.
     """
+    if which >= STOP:
+        moving = np.arange(tk.size) < which - STOP
+        m = moving.astype(float)
+        zero = np.zeros(tk.size)
+        return ((m * tk, m, zero), (m * (0.5 * tk * tk), m * tk, m), (1.0 - m, zero, zero))
     per_v = predict(1.0, 0.0, tk, t_accel)
     per_a = predict(0.0, 1.0, tk, t_accel if which == CAPPED else math.inf)
     return per_v, per_a
 
 
-def theta(gap0: float, v0: float, a0: float, v: float, a_l: float) -> tuple[FloatArray, float]:
-    """The parameter vector :data:`THETA` of one observation (``v`` floored at 0) and its 1-norm."""
+def theta(gap0: float, v0: float, a0: float, v: float, a_l: float,
+          x_stop: float | None = None) -> tuple[FloatArray, float]:
+    """The parameter vector :data:`THETA` of one observation (``v`` floored at 0) and its 1-norm.
+
+    With ``x_stop`` (a stop regime's map, :func:`stop_distance`) it is its tenth entry.
+    """
     vv, va, aa = v * v, v * a_l, a_l * a_l
-    th = np.array((1.0, gap0, v0, a0, v, a_l, vv, va, aa))
-    return th, 1.0 + abs(gap0) + abs(v0) + abs(a0) + abs(v) + abs(a_l) + vv + abs(va) + aa
+    norm = 1.0 + abs(gap0) + abs(v0) + abs(a0) + abs(v) + abs(a_l) + vv + abs(va) + aa
+    if x_stop is not None:
+        return np.array((1.0, gap0, v0, a0, v, a_l, vv, va, aa, x_stop)), norm + abs(x_stop)
+    return np.array((1.0, gap0, v0, a0, v, a_l, vv, va, aa)), norm
 
 
 @dataclass(frozen=True)
@@ -261,7 +309,7 @@ class Factors:
 def build(
     key: tuple[float, int, float, int, float], Px: FloatArray, active: tuple[BoolArray, BoolArray],
     fac: Factors, step: StepData,
-    basis: tuple[tuple[FloatArray, FloatArray, FloatArray], tuple[FloatArray, FloatArray, FloatArray]],
+    basis: tuple[tuple[FloatArray, FloatArray, FloatArray], ...],
 ) -> ParametricMap | None:
     """Build the map from the banded factors of an active set (None if not finite).
 
@@ -277,7 +325,8 @@ def build(
         gap-dynamics rows are rebuilt here as functions of theta), linear cost (it
         lives on the slacks), layout and headway.
     basis
-        :func:`prediction_basis` of the regime on this grid.
+        :func:`prediction_basis` of the regime on this grid (a stop regime's third
+        response is theta's tenth column: the gap dynamics only).
     """
     lay = fac.lay
     A, lb, ub, q, L = step.A, step.lower, step.upper, step.q, step.layout
@@ -286,9 +335,9 @@ def build(
     headway = (hw.P, hw.tau_d, hw.quad)
     m, n = A.shape
     nx = 3 * (N + 1)
-    (xv, vv, av), (xa, va, aa) = basis
+    (xv, vv, av), (xa, va, aa) = basis[0], basis[1]
     P0, tau_d, s_quad = headway
-    k = len(THETA)
+    k = len(THETA) + len(basis) - 2
 
     # z_ref(theta): gap0 at k = 0, S(v_l,k) at k >= 1; v_l,k; a_l,k; zero jerks and slacks.
     Z = np.zeros((n, k))
@@ -310,6 +359,9 @@ def build(
     gd = slice(r_dyn, r_dyn + 3 * N, 3)  # gap dynamics: the leader's displacement over the stage
     LB[gd, 0] = 0.0
     LB[gd, 4], LB[gd, 5] = xv[1:] - xv[:-1], xa[1:] - xa[:-1]
+    if len(basis) > 2:  # a stop regime: the stop's distance in the stage the leader stops in
+        xs = basis[2][0]
+        LB[gd, 9] = xs[1:] - xs[:-1]
 
     AZ = _matmul(A, Z)
     R = np.zeros((lay.M, k))

@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
-from qp_kkt import kkt_violation
+from qp_kkt import exact_first_jerk, exact_reference, kkt_violation
 
 from mpc_acc.catalog import shipped_path
 from mpc_acc.controllers.base import ControllerConfig, Observation
@@ -38,11 +38,24 @@ def test_prediction_is_linear_within_its_regime(v, a_l, t_accel, t_end, n):
     # the two unit responses; where it says not (None), the leader must stop inside.
     tk = np.concatenate([[0.0], np.cumsum(np.full(n, t_end / n))])
     which = parametric.regime(v, a_l, float(tk[-1]), t_accel)
+    want = leader_prediction(v, a_l, tk, t_accel)
     if which is None:
         assert a_l < 0.0 and float(tk[-1]) >= v / -a_l - 1e-9
+        # With the stage ends, a stop inside the horizon is a stop regime (linear in v_l, a_l and
+        # the stop's distance), unless a stage end lies just before the stop (stopped, short of it).
+        which = parametric.regime(v, a_l, float(tk[-1]), t_accel, tk)
+        t_stop = v / -a_l
+        if which is None:
+            assert np.any((tk >= t_stop - 1e-9) & (tk < t_stop))
+            return
+        k = which - parametric.STOP
+        assert k >= 0 and np.all(tk[:k] < t_stop - 1e-9) and np.all(tk[k:] >= t_stop)
+        per_v, per_a, per_x = parametric.prediction_basis(leader_prediction, tk, t_accel, which)
+        x_stop = parametric.stop_distance(v, a_l)
+        for got_v, got_a, got_x, w in zip(per_v, per_a, per_x, want, strict=True):
+            np.testing.assert_allclose(v * got_v + a_l * got_a + x_stop * got_x, w, rtol=1e-12, atol=1e-12)
         return
     per_v, per_a = parametric.prediction_basis(leader_prediction, tk, t_accel, which)
-    want = leader_prediction(v, a_l, tk, t_accel)
     for got_v, got_a, w in zip(per_v, per_a, want, strict=True):
         np.testing.assert_allclose(v * got_v + a_l * got_a, w, rtol=1e-12, atol=1e-12)
 
@@ -278,3 +291,39 @@ def test_maps_built_between_steps_give_the_same_plans(scenario):
     taken_b = [in_idle for in_idle, did in bb if did]
     assert len(taken_a) == len(taken_b) > 0  # as many lessons, between steps or at the next one
     assert all(taken_a) and not any(taken_b)
+
+
+def test_stop_regime_maps_answer_the_braking_leaders_steps():
+    # leader_brake's leader brakes to a stop: for ~50 steps its stop lies inside the horizon, in
+    # a stage that moves one back each step. The preparation builds the map of the next step's
+    # stop regime (parametric.STOP + k) in time, so those steps are answered by maps too, each its
+    # QP's optimum: the first jerk against an exact solve of the same QP (an independent solver at
+    # 1e-12), within the certificate's tolerance as the banded answers are.
+    from mpc_acc.closedloop.scenario import load_scenario
+    from mpc_acc.closedloop.simulation import simulate
+    from mpc_acc.controllers import make_controller
+    from mpc_acc.controllers.mpc_qp.solution import SolveStatus
+
+    pytest.importorskip("clarabel")
+    sc = load_scenario(shipped_path("leader_brake"), ["simulation.duration=20", "controller.options.step_budget=0"])
+    ctrl = make_controller("mpc-qp", sc.config_for("mpc-qp"))
+    inner, rec = ctrl.inner, []
+    step = inner.step
+
+    def recording(obs):
+        cmd = step(obs)
+        data = inner.data
+        v_l = max(obs.v_l, 0.0)
+        stop = obs.a_l < 0.0 and parametric.regime(v_l, obs.a_l, data.t_end, 10.0, data.tk) not in (
+            None, parametric.PLAIN, parametric.CAPPED)
+        stop_maps = sum(pm.key[3] >= parametric.STOP for pm in inner.parametric_maps)
+        rec.append((obs, cmd.info["t_rem"], float(inner.last_plan.jerk[0]), cmd.info["status"], stop and stop_maps))
+        return cmd
+
+    inner.step = recording
+    simulate(sc, ctrl)
+    answered = [r for r in rec if r[4] and r[3] == SolveStatus.PARAMETRIC]
+    assert len(answered) >= 30, len(answered)
+    ref = exact_reference(sc.config_for("mpc-qp"))
+    errors = [abs(j - exact_first_jerk(ref, obs, t_rem)) for obs, t_rem, j, _, _ in answered]
+    assert max(errors) <= 1e-5

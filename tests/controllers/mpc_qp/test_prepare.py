@@ -14,6 +14,7 @@ from collections import Counter
 
 import numpy as np
 import pytest
+from qp_kkt import exact_first_jerk, exact_reference
 
 from mpc_acc.catalog import shipped_path
 from mpc_acc.closedloop.scenario import load_scenario
@@ -203,27 +204,6 @@ def test_a_step_whose_prepared_qp_no_exact_solve_found_goes_to_the_interior_poin
     assert sa["candidates"] + sa["skipped"] <= sb["candidates"]
 
 
-def _exact_first_jerk(ref, obs, t_rem):
-    """The first jerk of the QP's exact optimum at ``obs`` (Clarabel at 1e-12 on the QP mpc-qp builds)."""
-    import warnings
-
-    import qpsolvers
-    import scipy.sparse as sp
-
-    ref.plan(obs, t_rem=t_rem)
-    step = ref.data
-    P, A, q, lb, ub = step.P.toarray(), step.A.toarray(), step.q, step.lbd, step.ubd
-    eq = lb == ub
-    fin_u, fin_l = (ub < 1e20) & ~eq, (lb > -1e20) & ~eq
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
-        x = qpsolvers.solve_qp(sp.csc_matrix(P), q, sp.csc_matrix(np.vstack([A[fin_u], -A[fin_l]])),
-                               np.concatenate([ub[fin_u], -lb[fin_l]]), sp.csc_matrix(A[eq]), lb[eq],
-                               solver="clarabel", tol_gap_abs=1e-12, tol_gap_rel=1e-12, tol_feas=1e-12,
-                               max_iter=500)
-    return float((x + step.z_ref)[ref.layout.iu])
-
-
 def test_prepared_maps_answer_within_the_certificate():
     # prepare_maps builds the map of each prepared banded answer at once, so the next step, whose
     # QP the preparation predicted, is answered by it: more parametric steps behind the braking
@@ -231,10 +211,6 @@ def test_prepared_maps_answer_within_the_certificate():
     # (ROW_TOL = 1e-7): every step's first jerk against the exact optimum of the same QP (an
     # independent solver at 1e-12), as close as the banded paths' answers are without the maps
     # (2e-6 measured on this run, 4e-6 on us06).
-    import dataclasses
-
-    from mpc_acc.controllers.mpc_qp.controller import MpcQpController
-
     pytest.importorskip("clarabel")
     runs = {}
     for maps in (True, False):
@@ -254,11 +230,8 @@ def test_prepared_maps_answer_within_the_certificate():
     (on, rec_on), (off, rec_off) = runs[True], runs[False]
     hits = [sum(r[3] == SolveStatus.PARAMETRIC for r in rec) for rec in (rec_on, rec_off)]
     assert hits[0] > hits[1] + 20
-    cfg = sc.config_for("mpc-qp")
-    only_ipm = {"banded": 0, "fast_path": 0, "parametric": 0, "kkt_cache": 0, "step_budget": 0.0, "shield": False,
-                "prepare": False}
-    ref = MpcQpController(dataclasses.replace(cfg, solver="ipm", options={**dict(cfg.options), **only_ipm}))
-    errors = [abs(j - _exact_first_jerk(ref, obs, t_rem)) for obs, t_rem, j, _ in rec_on]
+    ref = exact_reference(sc.config_for("mpc-qp"))
+    errors = [abs(j - exact_first_jerk(ref, obs, t_rem)) for obs, t_rem, j, _ in rec_on]
     assert max(errors) <= 1e-5
     for key in ("min_gap", "rms_jerk"):
         assert abs(on.metrics[key] - off.metrics[key]) <= 1e-3

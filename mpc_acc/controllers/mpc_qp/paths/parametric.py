@@ -32,6 +32,7 @@ FloatArray = npt.NDArray[np.float64]
 
 _MAPS_KEPT = 4  # maps kept (one per active set seen), the most recent last
 _PARAMETRIC = SolveStatus.PARAMETRIC
+_STOP = parametric.STOP
 
 
 class ParametricPath:
@@ -90,7 +91,7 @@ class ParametricPath:
         if 0.0 > v_l:  # max(v_l, 0.0), written out
             v_l = 0.0
         a_l = step.a_l
-        reg = parametric.regime(v_l, a_l, step.t_end, self._t_accel)
+        reg = parametric.regime(v_l, a_l, step.t_end, self._t_accel, step.tk)
         if reg is None:
             return None
         T_h, n_track = step.T_h, step.n_track
@@ -105,7 +106,8 @@ class ParametricPath:
             if pm.Px is not Px or pm.key != key:
                 continue
             if th is None:
-                th, th_norm = parametric.theta(step.gap0, step.v0, a0, v_l, a_l)
+                x_stop = parametric.stop_distance(v_l, a_l) if reg >= _STOP else None
+                th, th_norm = parametric.theta(step.gap0, step.v0, a0, v_l, a_l, x_stop)
             out = pm.evaluate(th, th_norm, self._nonpositive)
             if out is not None:
                 break
