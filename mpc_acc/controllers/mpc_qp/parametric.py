@@ -29,7 +29,7 @@ within 1e-9), so an accepted plan is the QP's optimum as before, to rounding.
 Anything else (a check fails, a bound or the grid changed, a stage end just short of
 the leader's stop) goes to the banded path, which finds the new active set.
 
-The per-step cost is linear in N (``W`` has ``O(N)`` rows and nine columns).
+The per-step cost is linear in N (``W`` has ``O(N)`` rows and nine columns, ten in a stop regime).
 """
 
 from __future__ import annotations
@@ -43,7 +43,7 @@ import numpy as np
 import numpy.typing as npt
 from scipy.linalg.lapack import dgbtrs
 
-from mpc_acc.controllers.common.prediction import STOP_TOL
+from mpc_acc.controllers.common.prediction import STOP_TOL, leader_state
 from mpc_acc.controllers.mpc_qp.certificate import DUAL_TOL, ROW_TOL
 
 if TYPE_CHECKING:
@@ -125,9 +125,8 @@ def stop_regime(v: float, a_l: float, tk: FloatArray) -> int | None:
 
 
 def stop_distance(v: float, a_l: float) -> float:
-    """The stop's distance ``x_stop`` as the leader prediction computes it (``v t_s + a_l t_s^2 / 2``)."""
-    t_s = v / -a_l
-    return v * t_s + 0.5 * a_l * t_s * t_s
+    """The stop's distance ``x_stop``: the leader prediction's displacement once it has stopped."""
+    return leader_state(v, a_l, math.inf)[0]
 
 
 def prediction_basis(
@@ -138,9 +137,8 @@ def prediction_basis(
     Within one regime the prediction is linear in ``(v_l, a_l)``; the two unit
     responses are taken from the prediction function itself, so they cannot drift
     from it. In a ``STOP + k`` regime it is linear in ``(v_l, a_l, x_stop)``: the
-    constant-acceleration kinematics at the first ``k`` stage ends, ``x_stop`` and
-    rest at the others (three responses; the tests compare them with the
-    prediction function).
+    constant-acceleration responses at the first ``k`` stage ends, ``x_stop`` and
+    rest at the others (a third response).
 
     Parameters
     ----------
@@ -159,14 +157,13 @@ def prediction_basis(
         ``((x, v, a) for v_l = 1, a_l = 0), ((x, v, a) for v_l = 0, a_l = 1)``, and
         in a stop regime ``(x, v, a) for x_stop = 1``.
     """
-    if which >= STOP:
-        moving = np.arange(tk.size) < which - STOP
-        m = moving.astype(float)
-        zero = np.zeros(tk.size)
-        return ((m * tk, m, zero), (m * (0.5 * tk * tk), m * tk, m), (1.0 - m, zero, zero))
     per_v = predict(1.0, 0.0, tk, t_accel)
     per_a = predict(0.0, 1.0, tk, t_accel if which == CAPPED else math.inf)
-    return per_v, per_a
+    if which < STOP:
+        return per_v, per_a
+    m = (np.arange(tk.size) < which - STOP).astype(float)  # the moving stage ends
+    zero = np.zeros(tk.size)
+    return (tuple(m * r for r in per_v), tuple(m * r for r in per_a), (1.0 - m, zero, zero))
 
 
 def theta(gap0: float, v0: float, a0: float, v: float, a_l: float,
