@@ -46,6 +46,26 @@ def _numba_version() -> str:
     return str(getattr(numba, "__version__", "?"))
 
 
+def _cpu() -> str:
+    """The processor and the SIMD extensions numpy dispatches to: BLAS and numpy pick their kernels by them.
+
+    The same code and library versions round differently on another processor (measured:
+    16 mpc-qp runs by up to 1.4e-13 on an AMD EPYC against a baseline recorded on another
+    machine), so bit-identity is only asked of runs on the same one.
+    """
+    model = platform.processor() or platform.machine()
+    try:
+        with open("/proc/cpuinfo", encoding="utf-8") as f:
+            model = next((line.split(":", 1)[1].strip() for line in f if line.startswith("model name")), model)
+    except OSError:  # pragma: no cover - not Linux
+        pass
+    try:
+        from numpy._core._multiarray_umath import __cpu_features__ as features
+    except ImportError:  # pragma: no cover - another numpy layout
+        features = {}
+    return f"{model} [{' '.join(sorted(k for k, v in features.items() if v))}]"
+
+
 def run_all(duration: float | None = None,
             progress: Callable[[str], None] | None = None) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
     """Run the harness: arrays keyed ``run|array`` and the metadata (counts, versions)."""
@@ -57,7 +77,7 @@ def run_all(duration: float | None = None,
     meta: dict[str, Any] = {"runs": {}, "versions": {
         "python": platform.python_version(), "numpy": np.__version__, "scipy": getattr(scipy, "__version__", "?"),
         "osqp": getattr(osqp, "__version__", "?"), "casadi": getattr(casadi, "__version__", "?"),
-        "numba": _numba_version()}}
+        "numba": _numba_version(), "cpu": _cpu()}}
     for key, scn, ctrl, overrides in runs():
         extra = list(overrides)
         if duration is not None:

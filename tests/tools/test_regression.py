@@ -38,14 +38,19 @@ answered now answered by maps, each within the certificate's row tolerance of 1e
 first jerks within 4e-6 of an exact solve, as the banded paths' are), the rest by at most
 5.7e-14, with more parametric answers (udds 29 -> 75 of 100); the maps of the leader's stop
 inside the horizon (``parametric.STOP + k``) moved leader_brake's mpc-qp runs (default, OSQP,
-dt = 0.2) by at most 3.8e-14 (parametric answers 53 -> 83 of 100). Regenerate it only for an
+dt = 0.2) by at most 3.8e-14 (parametric answers 53 -> 83 of 100). Session 13 found that the
+same code and versions round differently on another processor (an AMD EPYC: 16 mpc-qp runs
+by up to 1.4e-13, every count equal; BLAS picks its kernels by processor), so the metadata
+name the processor too, and the runs were recorded again on that machine with the code of
+e62afcc (bit for bit what that commit gives there). Regenerate it only for an
 intended change of behaviour, and say why in the commit::
 
     python scripts/regression.py --duration 10 --out tests/data/regression_10s.npz
 
-With the same numpy, SciPy, OSQP and CasADi as the recording, every array must
-be bit-identical and every solve-path count equal. With other versions the last
-bits of LAPACK, OSQP and IPOPT may differ; the arrays must then agree to 1e-6
+With the same numpy, SciPy, OSQP and CasADi as the recording, on the same
+processor, every array must be bit-identical and every solve-path count equal.
+With other versions or on another processor the last bits of BLAS, LAPACK, OSQP
+and IPOPT may differ; the arrays must then agree to 1e-6
 (the solvers' own tolerances are 1e-7 and tighter) and no collision may appear
 or vanish.
 """
@@ -82,7 +87,7 @@ def test_bit_identical_or_within_solver_tolerance(runs):
     rep = compare_runs(old, old_meta, new, new_meta)
     if old_meta["versions"] == new_meta["versions"]:
         assert rep.ok, "\n".join(rep.lines)
-    else:  # pragma: no cover - only on another set of library versions
+    else:  # pragma: no cover - only on another set of library versions or another processor
         worst = max(rep.max_diff.values())
         assert worst < 1e-6, "\n".join(rep.lines)
         for key, m in old_meta["runs"].items():

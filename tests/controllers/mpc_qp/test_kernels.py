@@ -131,7 +131,10 @@ def test_compiled_iterations_are_the_numpy_ones(name, N):
     a, b = slow.solve(*args, max_iter=200), fast.solve(*args, max_iter=200)
     assert a.converged == b.converged
     if not a.converged:  # N = 5 below the acceleration limit: neither converges (ipm_backup: OSQP answers it)
-        assert N == 5 and name == "accel_below_limit" and a.reason == b.reason
+        # Which way each gives up is rounding: the cap on one CPU, a lost pivot (numerical) on
+        # another (seen on an AMD EPYC, the numpy loop's LAPACK band LU).
+        assert N == 5 and name == "accel_below_limit"
+        assert {a.reason, b.reason} <= {"iteration cap", "numerical"}
         return
     scale = 1.0 + np.abs(a.x).max()
     its, tol = (0, 1e-9) if N == 50 else (2, 1e-6)
