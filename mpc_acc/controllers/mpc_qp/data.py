@@ -44,7 +44,7 @@ from mpc_acc.controllers.common.horizon import (
     terminal_stiffness,
     untracked_stages,
 )
-from mpc_acc.controllers.common.prediction import leader_prediction
+from mpc_acc.controllers.common.prediction import STOP_TOL, leader_prediction
 from mpc_acc.controllers.mpc_qp import kernels
 from mpc_acc.controllers.mpc_qp.layout import QpLayout
 from mpc_acc.controllers.mpc_qp.options import MpcQpOptions
@@ -174,6 +174,14 @@ class StepData:
         self._ends = kernels.kernels().stage_end_speeds if options.ipm_compiled and kernels.AVAILABLE else None
         if self._ends is not None:
             self._ends(0.0, -1.0, np.ones(2), np.ones(2), 1.0, np.empty(2))
+        # The leader prediction and the rows it sets compiled (numpy's ~10 calls were ~15 us of the
+        # steps that build their bounds), loaded now as well.
+        self._t_accel = float(options.leader_accel_time)
+        self._r_dyn = L.r_dyn
+        self._leader_rows = kernels.kernels().leader_rows if options.ipm_compiled and kernels.AVAILABLE else None
+        if self._leader_rows is not None:
+            self._leader_rows(1.0, -1.0, np.ones(2), 1.0, STOP_TOL, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, np.zeros(9),
+                              np.zeros(7), np.zeros(7), 3)
         self.param_key: tuple[float, int, float, int, float] | None = None
         self.Px: FloatArray = self.P_vals[L.P_order]
         self.Ax: FloatArray = self.A.data.copy()
@@ -235,25 +243,31 @@ class StepData:
         """Leader prediction, target trajectory and row bounds (``Stage.BOUNDS``)."""
         N, leader = self.N, self.leader
         gap0, v0, a0, hs, tk = self.gap0, self.v0, self.a0, self.hs, self.tk
-        if leader:
-            xl, vl, al = leader_prediction(self.v_l, self.a_l, tk, self.options.leader_accel_time)
-        else:
-            xl, vl, al = np.zeros(N + 1), np.full(N + 1, self.v_set), np.zeros(N + 1)
-            gap0 = self.gap0 = 0.0  # no leader: the gap state is unconstrained and untracked
         zr = self.z_ref
-        nx = 3 * (N + 1)
-        zr[1:nx:3] = vl
-        zr[2:nx:3] = al
-        if leader:
-            zr[3:nx:3] = self.headway.equilibrium(vl[1:])
-        else:
-            zr[3:nx:3] = 0.0
-        zr[0] = gap0
-
         lb, ub = self.lower, self.upper
-        lb[0:3] = ub[0:3] = (gap0, v0, a0)
-        gd = self._gap_dyn
-        lb[gd] = ub[gd] = xl[1:] - xl[:-1]
+        rows = self._leader_rows
+        if leader and rows is not None:
+            # The prediction and the rows below in one compiled call (the same values bit for bit).
+            hw = self.headway
+            xl, vl, al = rows(self.v_l, self.a_l, tk, self._t_accel, STOP_TOL, hw.P, hw.tau_d, hw.quad, gap0, v0, a0,
+                              zr, lb, ub, self._r_dyn)
+        else:
+            if leader:
+                xl, vl, al = leader_prediction(self.v_l, self.a_l, tk, self._t_accel)
+            else:
+                xl, vl, al = np.zeros(N + 1), np.full(N + 1, self.v_set), np.zeros(N + 1)
+                gap0 = self.gap0 = 0.0  # no leader: the gap state is unconstrained and untracked
+            nx = 3 * (N + 1)
+            zr[1:nx:3] = vl
+            zr[2:nx:3] = al
+            if leader:
+                zr[3:nx:3] = self.headway.equilibrium(vl[1:])
+            else:
+                zr[3:nx:3] = 0.0
+            zr[0] = gap0
+            lb[0:3] = ub[0:3] = (gap0, v0, a0)
+            gd = self._gap_dyn
+            lb[gd] = ub[gd] = xl[1:] - xl[:-1]
         if self.bounds_key != (leader, self.v_set):
             lb[self._tg] = 0.0 if leader else -np.inf
             ub[self._vset] = self.v_set

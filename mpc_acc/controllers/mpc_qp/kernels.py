@@ -957,6 +957,73 @@ def _violation(gap: Any, v: Any, a: Any, u: Any, a_lo: Any, a_hi: Any, jl: Any, 
     return -1
 
 
+def _leader_rows(v_l: float, a_l: float, t: Any, t_accel: float, stop_tol: float, P: float, tau_d: float,
+                 quad: float, gap0: float, v0: float, a0: float, zr: Any, lb: Any, ub: Any, r_dyn: int) -> Any:
+    # StepData._bounds' leader part in one call: leader_prediction(v_l, a_l, t, t_accel, stop_tol)
+    # (x0 None) with the same branches and the same operations in the same order, so the same
+    # values bit for bit (IEEE + - * / round alike; t, the grid's stage ends, is finite); then
+    # z_ref's speeds, accelerations, the targets' headway Headway.equilibrium(vl[1:]) and its
+    # gap0, and the initial-state and gap-dynamics rows of lb and ub. Returns (xl, vl, al).
+    n = t.size
+    xl = np.empty(n)
+    vl = np.empty(n)
+    al = np.empty(n)
+    vs = v_l
+    if 0.0 > v_l:  # max(v_l, 0.0)
+        vs = 0.0
+    if a_l == 0.0:
+        for i in range(n):
+            xl[i] = vs * t[i]
+            vl[i] = vs
+            al[i] = 0.0
+    else:
+        t_end = 0.0
+        if n > 0:
+            t_end = t[0]
+            for i in range(1, n):
+                if t[i] > t_end:
+                    t_end = t[i]
+        if (a_l > 0.0 and t_end < t_accel) or (a_l < 0.0 and t_end < vs / -a_l - stop_tol):
+            c = 0.5 * a_l
+            for i in range(n):
+                ti = t[i]
+                xl[i] = vs * ti + c * ti * ti
+                vl[i] = vs + a_l * ti
+                al[i] = a_l
+        elif a_l > 0.0:
+            for i in range(n):
+                ti = t[i]
+                ta = ti if ti < t_accel else t_accel  # np.minimum (neither is NaN)
+                xl[i] = vs * ti + a_l * ta * (ti - 0.5 * ta)
+                vl[i] = vs + a_l * ta
+                al[i] = a_l if ti < t_accel else 0.0
+        else:
+            t_stop = vs / -a_l
+            c = 0.5 * a_l
+            for i in range(n):
+                ti = t[i]
+                ts = ti if ti < t_stop else t_stop  # np.minimum (t_stop may be NaN: so is ts)
+                moving = ti < t_stop - stop_tol
+                xl[i] = vs * ts + c * ts * ts
+                vl[i] = vs + a_l * ts if moving else 0.0
+                al[i] = a_l if moving else 0.0
+    for k in range(n):
+        zr[1 + 3 * k] = vl[k]
+        zr[2 + 3 * k] = al[k]
+    for k in range(1, n):
+        w = vl[k]
+        zr[3 * k] = P + w * (tau_d + w * quad)
+    zr[0] = gap0
+    lb[0] = ub[0] = gap0
+    lb[1] = ub[1] = v0
+    lb[2] = ub[2] = a0
+    for k in range(n - 1):
+        d = xl[k + 1] - xl[k]
+        lb[r_dyn + 3 * k] = d
+        ub[r_dyn + 3 * k] = d
+    return xl, vl, al
+
+
 def _nonpositive(x: Any, n: int) -> bool:
     # Whether x[:n] <= 0 everywhere, False at a NaN: float(np.maximum.reduce(x[:n])) <= 0 (n > 0), the
     # parametric maps' certificate, without numpy's dispatch (~1 us of a ~16 us step).
@@ -971,7 +1038,7 @@ def kernels() -> SimpleNamespace:
 
     The callers' (``solve_qp``, ``candidates``, ``soft_search``, ``closed_form``,
     ``stage_end_speeds``: the speed floor's loop, ``nonpositive``: the parametric
-    maps' certificate) and parts the tests check
+    maps' certificate, ``leader_rows``: the step's leader prediction and the rows it sets) and parts the tests check
     (``band_lu``, ``band_lu_from``, ``band_solve``, ``ric_factor``, ``ric_solve``,
     ``regulator``, ``violation``).
     """
@@ -986,14 +1053,15 @@ def kernels() -> SimpleNamespace:
                      "_band_solve", "_ric_factor", "_ric_solve", "_ratio", "_max_abs", "_residuals", "_solve",
                      "_solve_qp", "_rows", "_wrong_signs", "untangle", "_update", "_restart_at", "_guess",
                      "_candidates", "_soft_search", "_jerk_coefficients", "_regulator", "_violation", "_closed_form",
-                     "stage_end_speeds", "_nonpositive"):
+                     "stage_end_speeds", "_nonpositive", "_leader_rows"):
             g[name] = jit(g[name])
         _KERNELS = SimpleNamespace(solve_qp=g["_solve_qp"], candidates=g["_candidates"],
                                    soft_search=g["_soft_search"], closed_form=g["_closed_form"],
                                    band_lu=g["_band_lu"], band_lu_from=g["_band_lu_from"], band_solve=g["_band_solve"],
                                    ric_factor=g["_ric_factor"], ric_solve=g["_ric_solve"],
                                    regulator=g["_regulator"], violation=g["_violation"],
-                                   stage_end_speeds=g["stage_end_speeds"], nonpositive=g["_nonpositive"])
+                                   stage_end_speeds=g["stage_end_speeds"], nonpositive=g["_nonpositive"],
+                                   leader_rows=g["_leader_rows"])
     return _KERNELS
 
 
