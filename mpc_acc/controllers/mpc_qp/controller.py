@@ -79,7 +79,9 @@ Preparation
     :data:`PREPARE_POLISH_TRIES` candidates) leaves that exact set instead; when
     that fails too, the next step leaves out the banded paths' candidates (which
     failed on the predicted QP) and goes to the interior point, warm from the
-    prepared answer (``SolutionMemory.hard_at``). The next step still solves its
+    prepared answer (``SolutionMemory.hard_at``), which it takes as it is when it
+    passes the method's stopping test on the step's actual QP (``ipm_certify``:
+    the observation matched the prediction). The next step still solves its
     own QP and accepts only its optimum; a prediction that missed only costs that
     step the candidates it tries.
 
@@ -157,7 +159,7 @@ SOLVE_SHARE = 0.8
 PREPARE_POLISH_TRIES = 20
 """Candidates the preparation gives the exact solve of the active set an interior-point answer shows."""
 
-PATH_COUNTERS = ("hits", "iterations", "polished", "handed_over", "cycles", "factorisations", "builds",
+PATH_COUNTERS = ("hits", "iterations", "polished", "handed_over", "certified", "cycles", "factorisations", "builds",
                  "matrix_updates")
 """The paths' counters that describe the steps' solves (a preparation's are not counted)."""
 
@@ -312,7 +314,7 @@ class MpcQpController(Controller):
                                             calibration=self._calibration_step(config, o, tg_plan),
                                             polish=soft if o.ipm_polish and isinstance(soft, BandedSoftPath) else None,
                                             backup=backup, compiled=o.ipm_compiled,
-                                            riccati=o.ipm_riccati)
+                                            riccati=o.ipm_riccati, certify=o.ipm_certify)
             else:
                 self.paths["osqp"] = OsqpPath(self._data, self._memory, o, kkt, banded if o.banded else None)
         else:

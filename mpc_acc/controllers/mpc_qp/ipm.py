@@ -446,7 +446,8 @@ class BandedIpm:
 
     def solve(self, Px: FloatArray, Ax: FloatArray, q: FloatArray, lb: FloatArray, ub: FloatArray,
               warm: tuple[FloatArray, FloatArray] | None = None, max_iter: int = 50,
-              deadline: float = math.inf, polish: Polish | None = None, stall: int = 0) -> IpmResult:
+              deadline: float = math.inf, polish: Polish | None = None, stall: int = 0,
+              floor: float | None = None) -> IpmResult:
         """Solve ``min 1/2 x'Px + q'x, lb <= A x <= ub`` on the layout's structure.
 
         Parameters
@@ -477,6 +478,10 @@ class BandedIpm:
             If > 0: after this many iterations with the mean complementarity still
             above :data:`STALL_MU` the method gives up (reason ``"stalled"``), so that
             a caller can start again from elsewhere (0: never).
+        floor : float, optional
+            The least slack and multiplier of the start (default :data:`WARM_FLOOR`
+            warm, :data:`COLD_FLOOR` cold). With ``0`` and ``max_iter = 0`` the call
+            is :meth:`certify`'s test of the warm start as it is.
 
         Returns
         -------
@@ -508,7 +513,7 @@ class BandedIpm:
             # reads nothing: a stand-in.
             xw, yw = ((np.ascontiguousarray(warm[0], dtype=float), np.ascontiguousarray(warm[1], dtype=float))
                       if warm is not None else (self._unused, self._unused))
-            floor = WARM_FLOOR if is_warm else COLD_FLOOR
+            floor = (WARM_FLOOR if is_warm else COLD_FLOOR) if floor is None else floor
 
             def run(ric: bool, cap: int) -> tuple[int, str, float, FloatArray, FloatArray]:
                 return kernels.solve_qp_kernel(
@@ -543,12 +548,12 @@ class BandedIpm:
         if warm is not None:
             x = np.array(warm[0], dtype=float)
             y = np.array(warm[1][eq], dtype=float)
-            floor = WARM_FLOOR
+            floor = WARM_FLOOR if floor is None else floor
             z0 = np.maximum(-sd.sign * warm[1][sd.row], floor)
         else:
             x = np.zeros(n)
             y = np.zeros(meq)
-            floor = COLD_FLOOR
+            floor = COLD_FLOOR if floor is None else floor
             z0 = np.full(ns, floor)
         ab0 = self._band_base(Ax)
         # Slacks and multipliers in one buffer (and their steps in another): the ratio test
@@ -650,6 +655,21 @@ class BandedIpm:
             re *= keep
             ri *= keep
         return self._result(sd, x, y, z, it, reason, res)
+
+    def certify(self, Px: FloatArray, Ax: FloatArray, q: FloatArray, lb: FloatArray, ub: FloatArray,
+                warm: tuple[FloatArray, FloatArray]) -> IpmResult | None:
+        """``warm`` as it is, when it meets the method's own stopping test on this QP, else None.
+
+        The test of :meth:`solve` before its first iteration: the slacks ``max(S x - h, 0)``
+        and the multipliers of ``warm``'s dual, without the start's floors; the mean
+        complementarity at most :data:`EPS_MU` and every scaled residual at most
+        :data:`EPS_RES`. What passes is an answer :meth:`solve` would have stopped at (reason
+        ``"converged"``, no iteration): the prepared interior-point answer of a predicted QP
+        that the observation then matched (advanced-step MPC's case), at the cost of one
+        residual evaluation instead of a warm solve's 6-8 iterations.
+        """
+        r = self.solve(Px, Ax, q, lb, ub, warm, max_iter=0, floor=0.0)
+        return r if r.converged else None
 
     def _result(self, sd: _Sides, x: FloatArray, y: FloatArray, z: FloatArray, it: int, reason: str,
                 res: float) -> IpmResult:

@@ -135,6 +135,11 @@ class RealTime(Options):
         "(the slacks eliminated per stage: 3 states, 1 input) instead of the band LU: the same iterates to "
         "rounding, ~2.5x cheaper an iteration at N = 50, and it solves badly scaled QPs of short horizons on "
         "which the band LU fails; off: the band LU [-]")
+    ipm_certify: bool = option(
+        True, doc="with prepare: a step whose predicted QP only the interior point answered first tests the "
+        "prepared answer against the method's own stopping test on its actual QP (one residual evaluation) "
+        "and takes it when it passes, instead of a warm solve of 6-8 iterations (behind a leader braking at "
+        "10 m/s^2: 21 of 22 such steps; a traced leader's steps rarely pass) [-]")
     ipm_polish: bool = option(
         False, doc="hand the interior point's active set to the soft banded path's exact solve on the way "
         "(the answer is then exact to rounding, a few iterations earlier); off: on us06 at dt = 0.05 the "

@@ -62,7 +62,8 @@ class SolutionMemory:
         The time of a prepared next step whose QP only the interior point answered, and
         whose active set (the one its dual shows) the exact solve did not certify (NaN:
         none): the banded paths, which failed on that QP, leave that step to the
-        interior point, warm from the prepared answer.
+        interior point, warm from the prepared answer (which it first tests as it is:
+        ``ipm_certify``).
     """
 
     __slots__ = ("_lazy", "_y", "_z", "active", "empty", "hard_at", "layout", "soft_active", "stable", "t0", "uniform")

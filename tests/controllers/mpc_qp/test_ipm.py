@@ -338,3 +338,24 @@ def test_riccati_hands_a_solve_it_loses_to_the_band_lu():
     assert a.solver["failures"] == 0 and a.solver["deadline_misses"] == 0
     assert not pb.ipm.riccati and pb.ipm.riccati_fallbacks == 0
     np.testing.assert_allclose(a.jerk_cmd, b.jerk_cmd, rtol=0, atol=1e-6)
+
+
+@pytest.mark.parametrize("compiled", [True, False])
+@pytest.mark.parametrize("name", ["steady", "braking_leader", "outside_envelope", "near_stop"])
+def test_certify_takes_a_converged_answer_as_it_is_and_refuses_others(name, compiled):
+    # certify is solve's stopping test before any iteration, without the start's floors: the
+    # method's own converged answer passes it unchanged (no iteration); the same answer moved by
+    # 1e-4 in the primal, or with its dual scaled, does not (the stationarity or the
+    # complementarity residual is then far above 1e-9).
+    ctrl, step, _ = _qp(name)
+    ipm = BandedIpm(ctrl.layout, compiled=compiled)
+    args = (step.Px, step.Ax, step.q, step.lbd, step.ubd)
+    r = ipm.solve(*args, max_iter=200)
+    assert r.converged
+    got = ipm.certify(*args, (r.x, r.y))
+    assert got is not None and got.iterations == 0 and got.reason == "converged"
+    assert np.array_equal(got.x, r.x)
+    assert ipm.certify(*args, (r.x + 1e-4, r.y)) is None
+    assert ipm.certify(*args, (r.x, 1.5 * r.y)) is None
+    # The inputs are left as they were (a later warm solve reads them).
+    assert np.array_equal(args[3], step.lbd) and np.array_equal(args[4], step.ubd)

@@ -172,10 +172,12 @@ def test_a_step_whose_prepared_qp_no_exact_solve_found_goes_to_the_interior_poin
     # skips the banded paths' candidates, which the prepared QP already failed, and the interior
     # point warm-starts from the prepared answer. Oracle: the same run with the skip undone
     # (SolutionMemory.hard_at cleared after each preparation): the same commands bit for bit,
-    # with more banded candidates.
+    # with more banded candidates. ipm_certify off: the skip alone (the prepared answers' test,
+    # which those steps also get, is test_certified_prepared_answers_are_the_steps_optima).
     runs = []
     for skip in (True, False):
-        sc = load_scenario(shipped_path("leader_brake"), ["leader.decel=10", "controller.options.step_budget=0"])
+        sc = load_scenario(shipped_path("leader_brake"), ["leader.decel=10", "controller.options.step_budget=0",
+                                                          "controller.options.ipm_certify=false"])
         ctrl = make_controller("mpc-qp", sc.config_for("mpc-qp"))
         inner = ctrl.inner
         if not skip:
@@ -236,3 +238,42 @@ def test_prepared_maps_answer_within_the_certificate():
     for key in ("min_gap", "rms_jerk"):
         assert abs(on.metrics[key] - off.metrics[key]) <= 1e-3
     assert on.metrics["collisions"] == off.metrics["collisions"]
+
+
+def test_certified_prepared_answers_are_the_steps_optima():
+    # Behind a leader braking at 10 m/s^2 the interior point answers the emergency's steps; the
+    # leader keeps its acceleration and the plant is the planning model, so each observation is
+    # the predicted one and the prepared answer already passes the method's stopping test on the
+    # step's actual QP (ipm_certify): no iteration. Oracles: an exact solve of each such step's QP
+    # (Clarabel at 1e-12: the first jerk within the interior point's tolerance) and the same run
+    # with ipm_certify off (warm solves instead: the closed loop within 1e-6, more iterations).
+    pytest.importorskip("clarabel")
+    on, c_on, s_on = _run("leader_brake", "leader.decel=10", "simulation.duration=12")
+    off, c_off, s_off = _run("leader_brake", "leader.decel=10", "simulation.duration=12",
+                             "controller.options.ipm_certify=false")
+    ip_on, ip_off = c_on.paths["ipm"], c_off.paths["ipm"]
+    assert ip_off.certified == 0 and ip_on.certified >= 15, ip_on.certified
+    assert ip_on.hits == ip_off.hits and ip_on.iterations < ip_off.iterations / 3
+    assert s_on == s_off
+    np.testing.assert_allclose(on.jerk_cmd, off.jerk_cmd, rtol=0, atol=1e-6)
+    np.testing.assert_allclose(on.gap, off.gap, rtol=0, atol=1e-6)
+    # Each certified step's first jerk against the exact optimum of its QP.
+    sc = load_scenario(shipped_path("leader_brake"), ["leader.decel=10", "simulation.duration=12",
+                                                      "controller.options.step_budget=0"])
+    ctrl = make_controller("mpc-qp", sc.config_for("mpc-qp"))
+    inner, rec = ctrl.inner, []
+    step = inner.step
+
+    def recording(obs):
+        before = inner.paths["ipm"].certified
+        cmd = step(obs)
+        if inner.paths["ipm"].certified > before:
+            rec.append((obs, cmd.info["t_rem"], float(inner.last_plan.jerk[0])))
+        return cmd
+
+    inner.step = recording
+    simulate(sc, ctrl)
+    assert len(rec) == ip_on.certified
+    ref = exact_reference(sc.config_for("mpc-qp"))
+    errors = [abs(j - exact_first_jerk(ref, obs, t_rem)) for obs, t_rem, j in rec]
+    assert max(errors) <= 1e-6, max(errors)

@@ -9,6 +9,13 @@ fails otherwise (iteration cap, numerical trouble: badly scaled QPs of horizons
 under ~1.5 s, where the terminal weights reach 1e5-5e7 against jerk weights of
 0.2) is handed to a backup, OSQP with what is left of the budget, when one is
 given (``ipm_backup``).
+
+On the prepared step that the banded paths leave to it (the predicted QP only
+the interior point answered), the path first tests the prepared answer as it
+is against the method's stopping test on the step's actual QP
+(:meth:`~mpc_acc.controllers.mpc_qp.ipm.BandedIpm.certify`, ``ipm_certify``):
+when the observation matched the prediction, that answer is already converged
+there, and one residual evaluation replaces a warm solve.
 """
 
 from __future__ import annotations
@@ -67,6 +74,10 @@ class IpmPath:
     riccati : bool
         In the compiled kernel, factorise by the stage-wise Riccati recursion
         (:class:`BandedIpm`'s ``riccati``).
+    certify : bool
+        On the prepared step left to this path (the memory's ``left_to_ipm``), first
+        take the prepared answer when it passes the method's stopping test on the
+        step's QP (:meth:`BandedIpm.certify`).
 
     Attributes
     ----------
@@ -80,6 +91,8 @@ class IpmPath:
         Answers that the polish made exact.
     handed_over : int
         Failed solves handed to the backup.
+    certified : int
+        Steps answered by a prepared answer that passed the stopping test (no iteration).
     """
 
     stage: ClassVar[Stage] = Stage.MATRICES
@@ -87,13 +100,16 @@ class IpmPath:
 
     def __init__(self, step: StepData, memory: SolutionMemory, max_iter: int,
                  calibration: StepData | None = None, polish: BandedSoftPath | None = None,
-                 backup: OsqpPath | None = None, compiled: bool = True, riccati: bool = True) -> None:
+                 backup: OsqpPath | None = None, compiled: bool = True, riccati: bool = True,
+                 certify: bool = True) -> None:
         self._memory = memory
         self._max_iter = max_iter
         self._soft = polish
         self._backup = backup
         self.polished = 0
         self.handed_over = 0
+        self._certify = certify
+        self.certified = 0
         self.ipm = BandedIpm(step.layout, compiled=compiled, riccati=riccati)
         if calibration is not None:
             c = calibration
@@ -131,6 +147,18 @@ class IpmPath:
                     return None
                 return sol.z - step.z_ref, y
         args = (step.Px, step.Ax, step.q, step.lbd, step.ubd)
+        if self._certify and warm is not None and mem.left_to_ipm(step):
+            # The prepared step whose QP only this method answered: when the observation matched
+            # the prediction, its prepared answer already passes the stopping test on this QP.
+            done = self.ipm.certify(*args, warm)
+            if done is not None:
+                self.certified += 1
+                self.hits += 1
+                z = done.x + step.z_ref
+                mem.record(z, done.y, step.t0, step.uniform)
+                mem.active = None
+                mem.stable = (step.T_h, step.Px)
+                return Solution(SolveStatus.IPM, True, z, None, None, 0, time.perf_counter() - t0)
         r = self.ipm.solve(*args, warm, max_iter=min(cap, WARM_CAP) if warm is not None else cap,
                            deadline=deadline, polish=polish, stall=WARM_ITER if warm is not None else 0)
         if r.reason in ("stalled", "numerical", "iteration cap") and warm is not None:
