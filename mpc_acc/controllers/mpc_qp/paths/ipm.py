@@ -147,20 +147,15 @@ class IpmPath:
                     return None
                 return sol.z - step.z_ref, y
         args = (step.Px, step.Ax, step.q, step.lbd, step.ubd)
-        if self._certify and warm is not None and mem.left_to_ipm(step):
-            # The prepared step whose QP only this method answered: when the observation matched
-            # the prediction, its prepared answer already passes the stopping test on this QP.
-            done = self.ipm.certify(*args, warm)
-            if done is not None:
-                self.certified += 1
-                self.hits += 1
-                z = done.x + step.z_ref
-                mem.record(z, done.y, step.t0, step.uniform)
-                mem.active = None
-                mem.stable = (step.T_h, step.Px)
-                return Solution(SolveStatus.IPM, True, z, None, None, 0, time.perf_counter() - t0)
-        r = self.ipm.solve(*args, warm, max_iter=min(cap, WARM_CAP) if warm is not None else cap,
-                           deadline=deadline, polish=polish, stall=WARM_ITER if warm is not None else 0)
+        # The prepared step whose QP only this method answered: when the observation matched the
+        # prediction, its prepared answer already passes the stopping test on this QP. The test
+        # is one residual evaluation, less than the one iteration that the cap above leaves time for.
+        r = self.ipm.certify(*args, warm) if self._certify and warm is not None and mem.left_to_ipm(step) else None
+        if r is not None:
+            self.certified += 1
+        else:
+            r = self.ipm.solve(*args, warm, max_iter=min(cap, WARM_CAP) if warm is not None else cap,
+                               deadline=deadline, polish=polish, stall=WARM_ITER if warm is not None else 0)
         if r.reason in ("stalled", "numerical", "iteration cap") and warm is not None:
             # A warm start that stalls (one stress case of 2000: 200 iterations without
             # converging, 17 cold): start again cold, with the whole iteration cap that the
