@@ -178,8 +178,9 @@ def solver_stats(step_time: FloatArray, modes: Sequence[str], ctrl: object,
         The controller's mode at each step.
     ctrl : Controller
         The controller after the run; its counters (``failures``, ``fallbacks``,
-        ``deadline_misses``, ``clipped``, ``overrides``, ``emergencies``, ``bad_observations``,
-        ``held_steps``) are read when it has them, else count 0.
+        ``deadline_misses``, ``prepared``, ``prepare_failures``, ``ipm_certified``, ``clipped``,
+        ``overrides``, ``emergencies``, ``bad_observations``, ``held_steps``) are read when it
+        has them, else count 0.
     step_budget_s : float, optional
         Time budget of one controller step [s]; None: no budget (the
         over-budget counts are then 0).
@@ -217,6 +218,7 @@ def solver_stats(step_time: FloatArray, modes: Sequence[str], ctrl: object,
         "deadline_misses": int(getattr(ctrl, "deadline_misses", 0)),
         "prepared": int(getattr(ctrl, "prepared", 0)),
         "prepare_failures": int(getattr(ctrl, "prepare_failures", 0)),
+        "ipm_certified": int(getattr(ctrl, "ipm_certified", 0)),
         "clipped": int(getattr(ctrl, "clipped", 0)),
         "shield_overrides": int(getattr(ctrl, "overrides", 0)),
         "emergencies": int(getattr(ctrl, "emergencies", 0)),

@@ -46,7 +46,7 @@ __all__ = ["LagCompensation", "lag_jerk_margin", "lagged_limits"]
 
 _FORWARDED = frozenset({"failures", "fallbacks", "deadline_misses", "clipped", "overrides", "emergencies",
                         "bad_observations", "held_steps", "cheap_hits", "exact_checks", "nan_commands",
-                        "prepared", "prepare_failures"})
+                        "prepared", "prepare_failures", "ipm_certified"})
 """The inner controller's counters (the shield's and the solver's) read through the wrapper."""
 
 

@@ -371,6 +371,11 @@ class SafetyShield(Controller):
         return int(getattr(self.inner, "prepare_failures", 0))
 
     @property
+    def ipm_certified(self) -> int:
+        """The inner controller's steps answered by a certified prepared answer (mpc-qp's ``ipm_certify``)."""
+        return int(getattr(self.inner, "ipm_certified", 0))
+
+    @property
     def fallbacks(self) -> int:
         """The inner controller's fallbacks, plus the shield's replacements of non-finite commands."""
         return int(getattr(self.inner, "fallbacks", 0)) + self.nan_commands

@@ -414,6 +414,12 @@ class MpcQpController(Controller):
         return self._hits("banded_soft")
 
     @property
+    def ipm_certified(self) -> int:
+        """Steps answered by a prepared interior-point answer that passed the stopping test (``ipm_certify``)."""
+        path = self.paths.get("ipm")
+        return int(getattr(path, "certified", 0))
+
+    @property
     def kkt_hits(self) -> int:
         """Solves answered by the cached KKT factorisation."""
         return self._hits("cached_kkt")

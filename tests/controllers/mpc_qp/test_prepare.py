@@ -253,6 +253,8 @@ def test_certified_prepared_answers_are_the_steps_optima():
                              "controller.options.ipm_certify=false")
     ip_on, ip_off = c_on.paths["ipm"], c_off.paths["ipm"]
     assert ip_off.certified == 0 and ip_on.certified >= 15, ip_on.certified
+    # What simulate reports (through the shield): the path's count.
+    assert on.solver["ipm_certified"] == ip_on.certified and off.solver["ipm_certified"] == 0
     assert ip_on.hits == ip_off.hits and ip_on.iterations < ip_off.iterations / 3
     assert s_on == s_off
     np.testing.assert_allclose(on.jerk_cmd, off.jerk_cmd, rtol=0, atol=1e-6)
