@@ -156,6 +156,7 @@ class StepData:
         T0 = N * self.dt
         self._NT = T0  # N dt: the shortest horizon
         self._regulate_inside, self._slope_step = options.regulate_inside, options.slope_speed_step
+        self._dyn_cols = tuple(np.ascontiguousarray(L.dyn_entries[:, j]) for j in range(6))
         self._set_h_values(self._stage_lengths(T0))
         self.A.data[:] = self.A_vals[L.A_order]
         self.A_key = T0
@@ -369,17 +370,23 @@ class StepData:
     def _set_h_values(self, hs: FloatArray) -> None:
         """Write the stage-length-dependent dynamics coefficients into the A values."""
         h2, h3 = hs * hs / 2.0, hs**3 / 6.0
-        self.A_vals[self.layout.dyn_entries] = np.column_stack([hs, h2, h3, -hs, -h2, -hs])
+        c0, c1, c2, c3, c4, c5 = self._dyn_cols  # the columns of dyn_entries (no (N, 6) block built)
+        A = self.A_vals
+        A[c0] = hs
+        A[c1] = h2
+        A[c2] = h3
+        A[c3] = A[c5] = -hs
+        A[c4] = -h2
 
     def _P_values(self, hs: FloatArray, T_h: float, n_track: int, leader: bool,
                   c: FloatArray | float) -> FloatArray:
         """CSC values of P for a grid, the number of untracked stages and the headway slope."""
         o, N, L = self.options, self.N, self.layout
         if leader:
-            track = np.arange(N) >= n_track
-            ws = np.where(track, o.w_gap * hs, 0.0)
-            wv = np.where(track, o.w_v * hs, 0.0)
-            wa = np.where(track, o.w_a * hs, 0.0)
+            # The first n_track stages (before the arrival) untracked: zero weights.
+            ws, wv, wa = o.w_gap * hs, o.w_v * hs, o.w_a * hs
+            untracked = max(n_track, 0)
+            ws[:untracked] = wv[:untracked] = wa[:untracked] = 0.0
             # Terminal weights: terminal_gain times the minimum-jerk stiffness of the horizon
             # (common.horizon.terminal_stiffness). Once the arrival lies inside the horizon
             # the stage weights already regulate to the target; the full terminal gain would
