@@ -83,7 +83,9 @@ Preparation
     passes the method's stopping test on the step's actual QP (``ipm_certify``:
     the observation matched the prediction). The next step still solves its
     own QP and accepts only its optimum; a prediction that missed only costs that
-    step the candidates it tries.
+    step the candidates it tries. :meth:`MpcQpController.reset` prepares the
+    first step so, from the first observation itself: its grid, matrices and
+    factorisations are then built before the loop starts, not in its first step.
 
 Fallback
     When the solver fails, raises or returns non-finite values the command
@@ -244,7 +246,8 @@ class MpcQpController(Controller):
     deadline_misses : int
         Steps whose solve could not end within the time budget (``step_budget``).
     prepared : int
-        Next steps prepared by :meth:`idle` (``prepare``); their solves are not in the
+        Steps prepared ahead of their observation (``prepare``): the next step by
+        :meth:`idle`, the first by :meth:`reset`; their solves are not in the
         paths' counters.
     prepare_failures : int
         Preparations that found no answer (the next step then starts from the last one).
@@ -439,7 +442,11 @@ class MpcQpController(Controller):
         self._next: tuple[float, float, float, float, float, float, bool, float, float] | None = None
 
     def reset(self, obs: Observation) -> None:
-        """Start a new run from the first observation (counters start again at zero)."""
+        """Start a new run from the first observation (counters start again at zero).
+
+        With ``prepare`` the first observation's QP is solved here, as :meth:`idle`
+        prepares the later steps (see :meth:`_prepare_first`).
+        """
         self.reset_state()
         self._leader.reset(obs)
         self.failures = 0
@@ -447,6 +454,32 @@ class MpcQpController(Controller):
         self.deadline_misses = 0
         self.prepared = 0
         self.prepare_failures = 0
+        if self.options.prepare:
+            self._prepare_first(obs)
+
+    def _prepare_first(self, obs: Observation) -> None:
+        """Solve the first observation's QP before the first step, as :meth:`idle` prepares the others.
+
+        The first step then finds its grid, matrices and factorisations built and its
+        answer as its warm start, instead of building them cold within its time (the
+        longest step of most runs otherwise). It still solves its own QP. Only a plain
+        observation (finite follower state; a leader with a finite gap and state, or
+        none) is prepared; the first step of any other starts cold as before.
+        """
+        if not (math.isfinite(obs.v) and math.isfinite(obs.a)):
+            return
+        if obs.has_leader:
+            if obs.gap > self.config.detection_range:
+                leader, gap, v_l, a_l, t_rem = False, math.inf, 0.0, 0.0, 0.0
+            else:
+                leader, gap, v_l, a_l = True, obs.gap, obs.v_l, obs.a_l
+                t_rem = self._engagement.peek(obs.t, obs.v - v_l, gap - self._hw(v_l, v_l))
+        elif obs.gap == math.inf:
+            leader, gap, v_l, a_l, t_rem = False, math.inf, 0.0, 0.0, 0.0
+        else:
+            return
+        self._solve_ahead(obs.t, obs.v, obs.a, gap, v_l, a_l, leader, t_rem, self.config.v_set)
+        self._chain.learn(eager=self.options.prepare_maps)
 
     def _reaching_time(self, v: float, gap: float, v_l: float) -> float:
         """``p L / dv`` capped at ``t_arrival_max``, or 0 when undefined (dv <= 0 or L <= 0)."""
@@ -522,6 +555,11 @@ class MpcQpController(Controller):
             dx_l, v_l1, a_l1 = leader_state(v_l, a_l, dt, self.options.leader_accel_time)
             gap, v_l, a_l = gap + dx_l - dx, v_l1, a_l1
             t_rem = self._engagement.peek(t1, v1 - v_l, gap - self._hw(v_l, v_l))
+        self._solve_ahead(t1, v1, a1, gap, v_l, a_l, leader, t_rem, v_set)
+
+    def _solve_ahead(self, t1: float, v1: float, a1: float, gap: float, v_l: float, a_l: float, leader: bool,
+                     t_rem: float, v_set: float) -> None:
+        """Solve the QP of an observation still to come (the paths' counters left as they were)."""
         prev = self._last_plan() if self._data.needs_prev else None
         kept = [(path, name, getattr(path, name)) for path, name in self._counters]
         self._memory.hard_at = math.nan

@@ -109,7 +109,8 @@ class RealTime(Options):
         "plant model predicts it under the command sent, so that the next step starts from that answer's "
         "active set and warm start (when only the interior point answers it, the exact solve of the set its "
         "dual shows too): on us06 the steps that reach the interior point go from 94 to 27 of 6,000 (the idle "
-        "time is one more solve a step); off: each step starts from the last answer")
+        "time is one more solve a step; reset() prepares the first step from the first observation); off: each "
+        "step starts from the last answer")
     prepare_maps: bool = option(
         True, doc="with prepare, build the parametric map of the prepared QP's banded answer at once (idle "
         "time, 0.2-0.5 ms at N = 50), instead of after two consecutive steps answered by the same system: the "

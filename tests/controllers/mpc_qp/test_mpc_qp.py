@@ -317,9 +317,10 @@ def test_cached_kkt_matches_qp_backends():
             ctrl.step(Observation(0.1 * i, 15.0, 0.1, gap, 15.0, 0.0))
         plans[name] = ctrl.last_plan
         if name == "parametric":
-            # The first solve writes the bounds; two more banded solves of the same system
-            # (the second builds its parametric map), then the map answers.
-            assert ctrl.banded_hits == 3 and ctrl.param_hits == 3
+            # reset() solves the first observation's QP (a preparation: not among the hits);
+            # two banded steps of the same system (the second builds its parametric map),
+            # then the map answers.
+            assert ctrl.banded_hits == 2 and ctrl.param_hits == 4
             assert plans[name].status == "solved (parametric KKT)"
         if name == "banded":
             assert ctrl.banded_hits == 6 and plans[name].status == "solved (banded KKT)"

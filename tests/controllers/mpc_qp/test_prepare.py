@@ -55,7 +55,8 @@ def test_prepared_runs_are_the_same_runs_with_fewer_interior_point_steps(scenari
     # answered, within the certificate's tolerance: test_prepared_maps_answer_within_the_certificate).
     on, c_on, s_on = _run(scenario, *overrides, "controller.options.prepare_maps=false", prepare=True)
     off, c_off, s_off = _run(scenario, *overrides, prepare=False)
-    assert c_on.prepared == len(s_on) and c_off.prepared == 0 and c_on.prepare_failures == 0
+    # One preparation after each step and one of the first step, by reset().
+    assert c_on.prepared == len(s_on) + 1 and c_off.prepared == 0 and c_on.prepare_failures == 0
     assert c_on.failures == c_off.failures == 0
     np.testing.assert_allclose(on.jerk_cmd, off.jerk_cmd, rtol=0, atol=1e-6)
     np.testing.assert_allclose(on.gap, off.gap, rtol=0, atol=1e-6)
@@ -130,7 +131,8 @@ def test_a_failed_preparation_leaves_the_next_step_to_its_own_solve(monkeypatch)
     plan = inner._solve
     calls = {"prepare": 0}
 
-    def failing_prepare(nxt, sent, inner=inner):
+    def failing_solve_ahead(*args, inner=inner):
+        # Every preparation: idle()'s of the next steps and reset()'s of the first.
         calls["prepare"] += 1
 
         def broken(*args, **kw):
@@ -138,11 +140,11 @@ def test_a_failed_preparation_leaves_the_next_step_to_its_own_solve(monkeypatch)
 
         inner._solve = broken
         try:
-            type(inner)._prepare(inner, nxt, sent)
+            type(inner)._solve_ahead(inner, *args)
         finally:
             inner._solve = plan
 
-    monkeypatch.setattr(inner, "_prepare", failing_prepare)
+    monkeypatch.setattr(inner, "_solve_ahead", failing_solve_ahead)
     res = simulate(sc, ctrl)
     assert calls["prepare"] > 0 and inner.prepared == 0 and inner.prepare_failures == calls["prepare"]
     assert inner.failures == 0
@@ -279,3 +281,54 @@ def test_certified_prepared_answers_are_the_steps_optima():
     ref = exact_reference(sc.config_for("mpc-qp"))
     errors = [abs(j - exact_first_jerk(ref, obs, t_rem)) for obs, t_rem, j in rec]
     assert max(errors) <= 1e-6, max(errors)
+
+
+@pytest.mark.parametrize("obs0,same_path", [((0.0, 15.0, 0.0, 27.0, 15.0, 0.0), True),  # following: banded
+                                             ((0.0, 22.0, 0.0, 80.0, 15.0, 0.0), True),  # approach: closed form
+                                             ((0.0, 20.0, 0.3, math.inf, 0.0, 0.0), False)])  # free cruise
+def test_reset_prepares_the_first_step_from_the_first_observation(obs0, same_path):
+    # reset() solves the first observation's QP as idle() prepares the later steps. Oracle: the
+    # same controller without that preparation. The first step answers the same optimum (the
+    # plans agree to the interior point's tolerance; following and approaching, by the same path
+    # with the same hits) and finds its horizon's grid built (without the preparation it builds
+    # it). Free cruise: without it the first step has no active set to guess and goes to the
+    # interior point; with it, the preparation's exact solve of the set that answer shows gives
+    # the step its exact answer by the banded path.
+    from mpc_acc.controllers.base import Observation
+    from mpc_acc.controllers.mpc_qp.controller import PATH_COUNTERS
+
+    sc = load_scenario(shipped_path("leader_brake"), ["controller.options.step_budget=0"])
+    obs = Observation(*obs0)
+    runs = {}
+    for prepared in (True, False):
+        ctrl = make_controller("mpc-qp", sc.config_for("mpc-qp")).inner
+        if not prepared:
+            ctrl._prepare_first = lambda obs: None
+        ctrl.reset(obs)
+        assert ctrl.prepared == int(prepared) and ctrl.prepare_failures == 0
+        hits = {n: p.hits for n, p in ctrl.paths.items()}
+        grids = set(ctrl.data._grid_cache)
+        cmd = ctrl.step(obs)
+        new_grids = set(ctrl.data._grid_cache) - grids
+        runs[prepared] = cmd, ctrl.last_plan, {n: p.hits - hits[n] for n, p in ctrl.paths.items()}, new_grids
+    assert "hits" in PATH_COUNTERS
+    (c1, p1, h1, g1), (c0, p0, h0, g0) = runs[True], runs[False]
+    assert c1.solver_ok and c0.solver_ok and sum(h1.values()) == sum(h0.values()) == 1
+    assert (c1.info["status"] == c0.info["status"] and h1 == h0) == same_path
+    for k in ("gap", "v", "a", "jerk"):
+        np.testing.assert_allclose(getattr(p1, k), getattr(p0, k), rtol=0, atol=1e-9 if same_path else 1e-6,
+                                   err_msg=k)
+    assert not g1 and g0
+
+
+def test_a_first_observation_without_a_follower_state_is_not_prepared():
+    # Nothing to plan from: reset() leaves the first step to start cold, and it falls back.
+    from mpc_acc.controllers.base import Observation
+
+    sc = load_scenario(shipped_path("leader_brake"), ["controller.options.step_budget=0"])
+    ctrl = make_controller("mpc-qp", sc.config_for("mpc-qp")).inner
+    obs = Observation(0.0, math.nan, 0.0, 30.0, 15.0, 0.0)
+    ctrl.reset(obs)
+    assert ctrl.prepared == 0 and ctrl.prepare_failures == 0
+    cmd = ctrl.step(obs)
+    assert cmd.fallback and math.isfinite(cmd.jerk)
