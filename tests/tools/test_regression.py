@@ -42,7 +42,11 @@ dt = 0.2) by at most 3.8e-14 (parametric answers 53 -> 83 of 100). Session 13 fo
 same code and versions round differently on another processor (an AMD EPYC: 16 mpc-qp runs
 by up to 1.4e-13, every count equal; BLAS picks its kernels by processor), so the metadata
 name the processor too, and the runs were recorded again on that machine with the code of
-e62afcc (bit for bit what that commit gives there). Regenerate it only for an
+e62afcc (bit for bit what that commit gives there). Session 14's centred warm starts of the
+interior point (``ipm_warm_centre``) moved 6 mpc-qp runs: udds by 5.0e-7, udds and us06 at
+dt = 0.2 by 6.8e-8 (one answer each moved between the banded path and a map), us06 by
+1.5e-10, leader_brake (also at dt = 0.2) by 4.4e-14: interior-point answers, each within
+its tolerance, that the later exact paths start from. Regenerate it only for an
 intended change of behaviour, and say why in the commit::
 
     python scripts/regression.py --duration 10 --out tests/data/regression_10s.npz

@@ -317,7 +317,8 @@ class MpcQpController(Controller):
                                             calibration=self._calibration_step(config, o, tg_plan),
                                             polish=soft if o.ipm_polish and isinstance(soft, BandedSoftPath) else None,
                                             backup=backup, compiled=o.ipm_compiled,
-                                            riccati=o.ipm_riccati, certify=o.ipm_certify)
+                                            riccati=o.ipm_riccati, certify=o.ipm_certify,
+                                            centre=o.ipm_warm_centre)
             else:
                 self.paths["osqp"] = OsqpPath(self._data, self._memory, o, kkt, banded if o.banded else None)
         else:

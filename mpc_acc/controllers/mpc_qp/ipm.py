@@ -86,6 +86,20 @@ STALL_MU = 1e-3
 """Mean complementarity above which a solve counts as stalled after ``stall`` iterations (a
 converging one is below 1e-7 after 20; the stalled warm start of a stress case was at 1e-2)."""
 
+WARM_CENTRE = True
+"""Whether mpc-qp's interior point centres its warm starts (option ``ipm_warm_centre``; see
+:meth:`BandedIpm.solve`'s ``centre``). Floored alone, a warm start's complementarity products
+spread over orders of magnitude (an active row's slack floored to 1 beside its multiplier of
+1e2-1e3, an inactive row's slack of tens of metres beside its multiplier floored to 1), and
+after a change of active set the method first moves away: its mean complementarity rose
+from ~6 to ~40 over 10-12 iterations on the stalled solves. Measured on the 458 warm solves
+of us06 (dt 0.1 and 0.05), wltc_3b at dt 0.05, udds and leader_brake at 5, 8 and 10 m/s^2
+(each QP solved with no stall rule and a cap of 200): floored alone 11.9 iterations on
+average, p99 21, 2 that never converge; centred 12.5, p99 18, max 24, none (cold: 12.5, p99
+25, max 28). The worst warm start is what bounds a step: a stalled one costs the 20
+iterations of :data:`~mpc_acc.controllers.mpc_qp.paths.ipm.WARM_ITER` before the cold start's
+~24."""
+
 WARM_FLOOR = 1.0
 """Least slack and multiplier of a warm start. A point near the boundary stalls the method:
 measured on 1,043 QPs that OSQP answered on leader_brake (decel 3, 5, 8), cut_in and us06, the
@@ -447,7 +461,7 @@ class BandedIpm:
     def solve(self, Px: FloatArray, Ax: FloatArray, q: FloatArray, lb: FloatArray, ub: FloatArray,
               warm: tuple[FloatArray, FloatArray] | None = None, max_iter: int = 50,
               deadline: float = math.inf, polish: Polish | None = None, stall: int = 0,
-              floor: float | None = None) -> IpmResult:
+              floor: float | None = None, centre: bool = False) -> IpmResult:
         """Solve ``min 1/2 x'Px + q'x, lb <= A x <= ub`` on the layout's structure.
 
         Parameters
@@ -482,6 +496,11 @@ class BandedIpm:
             The least slack and multiplier of the start (default :data:`WARM_FLOOR`
             warm, :data:`COLD_FLOOR` cold). With ``0`` and ``max_iter = 0`` the call
             is :meth:`certify`'s test of the warm start as it is.
+        centre : bool
+            With a warm start: keep its primal and equality multipliers, and set each
+            inequality multiplier to ``mu0 / t_i`` (``t_i`` its floored slack, ``mu0``
+            the mean of the floored start's products ``t_i z_i``), so that every
+            product starts at their mean (see :data:`WARM_CENTRE`). Ignored cold.
 
         Returns
         -------
@@ -521,7 +540,7 @@ class BandedIpm:
                     self._flat_h, Hp, G.indptr, G.indices, G.data, S.indptr, S.indices, S.data, St.indptr,
                     St.indices, St.data, Pf.indptr, Pf.indices, Pv, E.indptr, E.indices, self._E_src, Et.indptr,
                     Et.indices, self._Et_src, Ax, q, lb, ub, eq, sd.lower, sd.upper, sd.row, sd.sign, var_pos,
-                    eq_pos, xw, yw, is_warm, floor, cap, stall, EPS_RES, EPS_MU, STALL_MU, STEP_TO_BOUNDARY,
+                    eq_pos, xw, yw, is_warm, floor, centre, cap, stall, EPS_RES, EPS_MU, STALL_MU, STEP_TO_BOUNDARY,
                     ric, rm.N, rm.slot, rm.hs0, rm.vx, rm.vu, rm.F_src, rm.G_src)
 
             it_k, reason_k, res_k, x, w = run(ric, cap)
@@ -565,6 +584,9 @@ class BandedIpm:
         z[:] = z0
         Sx = S.mul(x)
         t[:] = np.maximum(Sx - h, floor)
+        if centre and warm is not None and ns:
+            mu0 = float(t @ z) / ns
+            np.divide(mu0, t, out=z)
 
         def residuals() -> tuple[FloatArray, FloatArray, FloatArray, float]:
             # With the stationarity's scale: 1 + its largest term (the multipliers of hard rows

@@ -333,7 +333,7 @@ def _solve(M: int, kl: int, ku: int, ld: int, ab0: Any, flat_h: Any, Hp: Any,
            St_ptr: Any, St_idx: Any, St_val: Any, P_ptr: Any, P_idx: Any, P_val: Any,
            E_ptr: Any, E_idx: Any, E_val: Any, Et_ptr: Any, Et_idx: Any, Et_val: Any,
            q: Any, b: Any, h: Any, var_pos: Any, eq_pos: Any, x: Any, y: Any, z0: Any,
-           floor: float, max_iter: int, stall: int, eps_res: float, eps_mu: float, stall_mu: float,
+           floor: float, centre: bool, max_iter: int, stall: int, eps_res: float, eps_mu: float, stall_mu: float,
            step_frac: float, ric: bool, N: int, slot: Any, hs0: Any, vx: Any, vu: Any, Fd: Any, Gd: Any) -> Any:
     n = x.size
     meq = y.size
@@ -350,6 +350,14 @@ def _solve(M: int, kl: int, ku: int, ld: int, ab0: Any, flat_h: Any, Hp: Any,
     _csr_mul(S_ptr, S_idx, S_val, x, Sx)
     for i in range(ns):
         t[i] = max(Sx[i] - h[i], floor)
+    if centre and ns > 0:
+        # Every complementarity product at the start's mean (BandedIpm.solve's centre).
+        mu0 = 0.0
+        for i in range(ns):
+            mu0 += t[i] * z[i]
+        mu0 = mu0 / ns
+        for i in range(ns):
+            z[i] = mu0 / t[i]
     rd = np.empty(n)
     re = np.empty(meq)
     ri = np.empty(ns)
@@ -490,13 +498,13 @@ def _solve_qp(M: int, kl: int, ku: int, ld: int, ab0: Any, flat_h: Any, Hp: Any,
               E_ptr: Any, E_idx: Any, E_src: Any, Et_ptr: Any, Et_idx: Any, Et_src: Any, Ax: Any,
               q: Any, lb: Any, ub: Any, eq: Any, lower: Any, upper: Any, row: Any, sign: Any,
               var_pos: Any, eq_pos: Any, x_warm: Any, y_warm: Any, warm: bool,
-              floor: float, max_iter: int, stall: int, eps_res: float, eps_mu: float, stall_mu: float,
+              floor: float, centre: bool, max_iter: int, stall: int, eps_res: float, eps_mu: float, stall_mu: float,
               step_frac: float, ric: bool, N: int, slot: Any, hs0: Any, vx: Any, vu: Any,
               F_src: Any, G_src: Any) -> Any:
     # BandedIpm.solve's compiled call from the QP's own data: gathers E's, E''s and the
     # stages' dynamics values from A's, the one-sided bounds h, the rows' rhs b and the start
     # (warm: x_warm, the equality part and the sides' multipliers of the OSQP-convention
-    # dual y_warm, at least floor; cold: zero, zero and floor), runs _solve, and returns
+    # dual y_warm, at least floor, centred when centre; cold: zero, zero and floor), runs _solve, and returns
     # (iterations, reason, residual, x, w) with w the dual in OSQP's convention. The same
     # values as the numpy expressions it replaces (gathers, negations, np.maximum, and
     # np.bincount's summation in index order); the inputs are not modified.
@@ -544,10 +552,11 @@ def _solve_qp(M: int, kl: int, ku: int, ld: int, ab0: Any, flat_h: Any, Hp: Any,
         y = np.zeros(meq)
         for i in range(ns):
             z0[i] = floor
+    centred = centre and warm
     it, code, res, z = _solve(M, kl, ku, ld, ab0, flat_h, Hp, G_ptr, G_idx, G_val, S_ptr, S_idx, S_val,
                               St_ptr, St_idx, St_val, P_ptr, P_idx, P_val, E_ptr, E_idx, Ev, Et_ptr, Et_idx, Etv,
-                              q, b, h, var_pos, eq_pos, x, y, z0, floor, max_iter, stall, eps_res, eps_mu,
-                              stall_mu, step_frac, ric, N, slot, hs0, vx, vu, Fd, Gd)
+                              q, b, h, var_pos, eq_pos, x, y, z0, floor, centred, max_iter, stall, eps_res,
+                              eps_mu, stall_mu, step_frac, ric, N, slot, hs0, vx, vu, Fd, Gd)
     w = np.zeros(lb.size)
     for i in range(ns):
         w[row[i]] += -sign[i] * z[i]

@@ -141,6 +141,12 @@ class RealTime(Options):
         "prepared answer against the method's own stopping test on its actual QP (one residual evaluation) "
         "and takes it when it passes, instead of a warm solve of 6-8 iterations (behind a leader braking at "
         "10 m/s^2: 21 of 22 such steps; a traced leader's steps rarely pass) [-]")
+    ipm_warm_centre: bool = option(
+        True, doc="start the interior point's warm solves centred: the warm primal and equality multipliers, "
+        "each inequality multiplier set so that every complementarity product is the start's mean (on 458 "
+        "measured warm solves: worst 24 iterations and none stalled, against 2 that never converged floored "
+        "alone, each then 20 wasted iterations before a cold start; 0.6 iterations more on average); off: "
+        "the warm multipliers floored at 1 [-]")
     ipm_polish: bool = option(
         False, doc="hand the interior point's active set to the soft banded path's exact solve on the way "
         "(the answer is then exact to rounding, a few iterations earlier); off: on us06 at dt = 0.05 the "

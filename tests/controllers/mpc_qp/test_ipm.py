@@ -359,3 +359,42 @@ def test_certify_takes_a_converged_answer_as_it_is_and_refuses_others(name, comp
     assert ipm.certify(*args, (r.x, 1.5 * r.y)) is None
     # The inputs are left as they were (a later warm solve reads them).
     assert np.array_equal(args[3], step.lbd) and np.array_equal(args[4], step.ubd)
+
+
+def test_centred_warm_starts_end_the_stalls(monkeypatch):
+    # Behind a leader braking at 10 m/s^2 a warm start whose multipliers are only floored
+    # stalls (20 iterations with the mean complementarity above STALL_MU, then a cold start):
+    # measured once on this run. Centred (ipm_warm_centre, the default), no solve stalls and
+    # none needs more than WARM_CAP. Oracle: the same closed loop with the option off (every
+    # step answers its own QP's optimum either way: the commands agree to the interior
+    # point's tolerance, the metrics exactly).
+    from mpc_acc.catalog import shipped_path
+    from mpc_acc.closedloop.scenario import load_scenario
+    from mpc_acc.closedloop.simulation import simulate
+    from mpc_acc.controllers import make_controller
+    from mpc_acc.controllers.mpc_qp.paths.ipm import WARM_CAP
+
+    log = []
+    solve = BandedIpm.solve
+
+    def logged(self, *args, **kw):
+        r = solve(self, *args, **kw)
+        if kw.get("max_iter", 50) > 0:  # (not certify's test)
+            log.append((kw.get("stall", 0), r.reason, r.iterations))
+        return r
+
+    monkeypatch.setattr(BandedIpm, "solve", logged)
+    runs = {}
+    for centre in (False, True):
+        log.clear()
+        sc = load_scenario(shipped_path("leader_brake"), ["leader.decel=10", "controller.options.step_budget=0",
+                                                          f"controller.options.ipm_warm_centre={str(centre).lower()}"])
+        res = simulate(sc, make_controller("mpc-qp", sc.config_for("mpc-qp")))
+        warm = [(reason, it) for stall, reason, it in log if stall]
+        runs[centre] = res, warm
+    (off, warm_off), (on, warm_on) = runs[False], runs[True]
+    assert sum(reason == "stalled" for reason, _ in warm_off) >= 1
+    assert warm_on and all(reason == "converged" and it <= WARM_CAP for reason, it in warm_on)
+    np.testing.assert_allclose(on.jerk_cmd, off.jerk_cmd, rtol=0, atol=1e-6)
+    for key in ("min_gap", "rms_jerk", "collisions"):
+        assert on.metrics[key] == pytest.approx(off.metrics[key], abs=1e-9), key

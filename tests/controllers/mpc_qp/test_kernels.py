@@ -143,9 +143,12 @@ def test_compiled_iterations_are_the_numpy_ones(name, N):
     assert b.residual <= 1e-9 and np.isfinite(b.y).all()
     # Warm from the answer itself, perturbed: again the same iterations.
     warm = (a.x + 0.01, a.y)
-    a2, b2 = slow.solve(*args, warm, max_iter=200), fast.solve(*args, warm, max_iter=200)
-    assert a2.converged and b2.converged
-    assert abs(a2.iterations - b2.iterations) <= its and np.abs(a2.x - b2.x).max() <= tol * scale
+    for centre in (False, True):  # (the multipliers floored; centred: ipm_warm_centre)
+        a2, b2 = (slow.solve(*args, warm, max_iter=200, centre=centre),
+                  fast.solve(*args, warm, max_iter=200, centre=centre))
+        assert a2.converged and b2.converged
+        assert abs(a2.iterations - b2.iterations) <= its and np.abs(a2.x - b2.x).max() <= tol * scale
+        assert np.abs(a2.x - a.x).max() <= 1e-6 * scale  # the same optimum as the cold start's
 
 
 @pytest.mark.parametrize("name", sorted(OBSERVATIONS))

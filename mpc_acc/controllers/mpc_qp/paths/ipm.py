@@ -35,7 +35,9 @@ __all__ = ["IpmPath"]
 
 WARM_ITER = 20
 """Iterations after which a warm start still far from converging (``STALL_MU``) starts again cold
-(warm starts converge in 5-16, p99 16, max 24, on 1,043 measured QPs; a stalled one not at all)."""
+(warm starts converge in 5-16, p99 16, max 24, on 1,043 measured QPs; a stalled one not at all).
+Centred (``ipm_warm_centre``, :data:`~mpc_acc.controllers.mpc_qp.ipm.WARM_CENTRE`) none of 458
+measured warm solves stalled: the rule stays as the guard."""
 
 WARM_CAP = 25
 """Iterations a warm start may take at most before the method starts again cold (its converged
@@ -78,6 +80,9 @@ class IpmPath:
         On the prepared step left to this path (the memory's ``left_to_ipm``), first
         take the prepared answer when it passes the method's stopping test on the
         step's QP (:meth:`BandedIpm.certify`).
+    centre : bool
+        Start the warm solves centred (``ipm_warm_centre``; :meth:`BandedIpm.solve`'s
+        ``centre``).
 
     Attributes
     ----------
@@ -101,7 +106,7 @@ class IpmPath:
     def __init__(self, step: StepData, memory: SolutionMemory, max_iter: int,
                  calibration: StepData | None = None, polish: BandedSoftPath | None = None,
                  backup: OsqpPath | None = None, compiled: bool = True, riccati: bool = True,
-                 certify: bool = True) -> None:
+                 certify: bool = True, centre: bool = True) -> None:
         self._memory = memory
         self._max_iter = max_iter
         self._soft = polish
@@ -109,6 +114,7 @@ class IpmPath:
         self.polished = 0
         self.handed_over = 0
         self._certify = certify
+        self._centre = centre
         self.certified = 0
         self.ipm = BandedIpm(step.layout, compiled=compiled, riccati=riccati)
         if calibration is not None:
@@ -155,7 +161,8 @@ class IpmPath:
             self.certified += 1
         else:
             r = self.ipm.solve(*args, warm, max_iter=min(cap, WARM_CAP) if warm is not None else cap,
-                               deadline=deadline, polish=polish, stall=WARM_ITER if warm is not None else 0)
+                               deadline=deadline, polish=polish, stall=WARM_ITER if warm is not None else 0,
+                               centre=self._centre)
         if r.reason in ("stalled", "numerical", "iteration cap") and warm is not None:
             # A warm start that stalls (one stress case of 2000: 200 iterations without
             # converging, 17 cold): start again cold, with the whole iteration cap that the
