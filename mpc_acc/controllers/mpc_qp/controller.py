@@ -83,7 +83,9 @@ Preparation
     passes the method's stopping test on the step's actual QP (``ipm_certify``:
     the observation matched the prediction). The next step still solves its
     own QP and accepts only its optimum; a prediction that missed only costs that
-    step the candidates it tries. :meth:`MpcQpController.reset` prepares the
+    step the candidates it tries, and one that missed by more than ``miss_gap``
+    or ``miss_accel`` (a leader braking hard from a constant speed, a car cutting
+    in) sends the step to the interior point without them. :meth:`MpcQpController.reset` prepares the
     first step so, from the first observation itself: its grid, matrices and
     factorisations are then built before the loop starts, not in its first step.
 
@@ -284,7 +286,7 @@ class MpcQpController(Controller):
         self._nx, self._iu = 3 * (config.horizon + 1), self._layout.iu  # the states' and jerks' offsets in z
         direct = backend in ("ipm", "osqp")  # the exact direct paths, then the last resort
         self._data = StepData(self._layout, config, o, tg_plan, fast_path=o.fast_path and direct)
-        self._memory = SolutionMemory(self._layout)
+        self._memory = SolutionMemory(self._layout, o.miss_gap, o.miss_accel)
         self.paths: dict[str, SolvePath] = {}
         parametric: ParametricPath | None = None
         if direct:
@@ -450,6 +452,7 @@ class MpcQpController(Controller):
         """
         self.reset_state()
         self._leader.reset(obs)
+        self._memory.predicted = None  # (a prediction of the last run's)
         self.failures = 0
         self.fallbacks = 0
         self.deadline_misses = 0
@@ -552,10 +555,12 @@ class MpcQpController(Controller):
         if v1 < 0.0:  # the plant stops inside the step and holds
             v1, a1, dx = 0.0, max(a1, 0.0), max(dx, 0.0)
         t_rem = 0.0
+        self._memory.predicted = None
         if leader:
             dx_l, v_l1, a_l1 = leader_state(v_l, a_l, dt, self.options.leader_accel_time)
             gap, v_l, a_l = gap + dx_l - dx, v_l1, a_l1
             t_rem = self._engagement.peek(t1, v1 - v_l, gap - self._hw(v_l, v_l))
+            self._memory.predicted = (t1, gap, a_l)
         self._solve_ahead(t1, v1, a1, gap, v_l, a_l, leader, t_rem, v_set)
 
     def _solve_ahead(self, t1: float, v1: float, a1: float, gap: float, v_l: float, a_l: float, leader: bool,

@@ -141,6 +141,15 @@ class RealTime(Options):
         "prepared answer against the method's own stopping test on its actual QP (one residual evaluation) "
         "and takes it when it passes, instead of a warm solve of 6-8 iterations (behind a leader braking at "
         "10 m/s^2: 21 of 22 such steps; a traced leader's steps rarely pass) [-]")
+    miss_accel: float = option(
+        3.0, lo=0.0, doc="with prepare: a step whose leader acceleration differs from the one the preparation "
+        "predicted by more than this goes to the interior point at once (a leader braking hard from a constant "
+        "speed changes the active set beyond the banded paths' guesses: on the 14 real-time runs all 6 such "
+        "steps were answered by the interior point after failed banded candidates, 0.3-0.4 ms of them); a large "
+        "value (1e9): never [m/s^2]")
+    miss_gap: float = option(
+        1.0, lo=0.0, doc="with prepare: the same for a gap that differs from the predicted one by more than this "
+        "(a car cutting in) [m]")
     ipm_warm_centre: bool = option(
         True, doc="start the interior point's warm solves centred: the warm primal and equality multipliers, "
         "each inequality multiplier set so that every complementarity product is the start's mean (on 458 "

@@ -64,11 +64,20 @@ class SolutionMemory:
         none): the banded paths, which failed on that QP, leave that step to the
         interior point, warm from the prepared answer (which it first tests as it is:
         ``ipm_certify``).
+    predicted : tuple or None
+        ``(t, gap, a_l)`` of the next observation as the preparation predicted it
+        (None: no prediction, or no leader in it).
+    miss_gap, miss_accel : float
+        A step whose observed gap or leader acceleration differs from the predicted
+        ones by more than these (``miss_gap``, ``miss_accel``) is left to the interior
+        point too: the leader braking hard from a constant speed, or a car cutting in,
+        changes the active set beyond what the banded paths' guesses and updates reach.
     """
 
-    __slots__ = ("_lazy", "_y", "_z", "active", "empty", "hard_at", "layout", "soft_active", "stable", "t0", "uniform")
+    __slots__ = ("_lazy", "_y", "_z", "active", "empty", "hard_at", "layout", "miss_accel", "miss_gap", "predicted",
+                 "soft_active", "stable", "t0", "uniform")
 
-    def __init__(self, layout: QpLayout) -> None:
+    def __init__(self, layout: QpLayout, miss_gap: float = math.inf, miss_accel: float = math.inf) -> None:
         self.layout = layout
         self._z: FloatArray | None = None
         self._y: FloatArray | None = None
@@ -79,6 +88,9 @@ class SolutionMemory:
         self.soft_active: ActiveSet | None = None
         self.stable: tuple[float, FloatArray] | None = None
         self.hard_at = math.nan
+        self.predicted: tuple[float, float, float] | None = None
+        self.miss_gap = miss_gap
+        self.miss_accel = miss_accel
         nb = layout.bound_rows.size
         self.empty: ActiveSet = (np.zeros(nb, dtype=bool), np.zeros(nb, dtype=bool))
         """No bound active (the closed form's set)."""
@@ -102,6 +114,21 @@ class SolutionMemory:
         return self._y
 
     def left_to_ipm(self, step: StepData) -> bool:
+        """Whether the banded paths leave ``step`` to the interior point.
+
+        The prepared step whose QP no exact solve answered (:meth:`prepared_hard`), or
+        a step whose observation missed the preparation's prediction by more than
+        :attr:`miss_gap` or :attr:`miss_accel`.
+        """
+        tol = 1e-6 * step.dt
+        if abs(step.t0 - self.hard_at) < tol:
+            return True
+        pred = self.predicted
+        if pred is None or not step.leader or not abs(step.t0 - pred[0]) < tol:
+            return False
+        return abs(step.gap0 - pred[1]) > self.miss_gap or abs(step.a_l - pred[2]) > self.miss_accel
+
+    def prepared_hard(self, step: StepData) -> bool:
         """Whether ``step`` is the prepared step whose QP no exact solve answered (see :attr:`hard_at`)."""
         return abs(step.t0 - self.hard_at) < 1e-6 * step.dt
 

@@ -23,7 +23,8 @@ OLD_KEYS = {
 }
 # Added since: the soft banded path (issue 12), the step's time budget and the interior point's cap.
 NEW_KEYS = {"banded_soft", "step_budget", "ipm_max_iter", "ipm_polish", "ipm_backup", "ipm_compiled",
-            "ipm_riccati", "prepare", "prepare_maps", "ipm_certify", "ipm_warm_centre"}
+            "ipm_riccati", "prepare", "prepare_maps", "ipm_certify", "ipm_warm_centre",
+            "miss_accel", "miss_gap"}
 BOOLS = {"prepare", "prepare_maps", "ipm_certify", "ipm_warm_centre", "ipm_polish", "ipm_backup", "ipm_compiled",
          "ipm_riccati", "polish", "uniform_stages", "adaptive_rho", "kkt_cache", "banded", "fast_path", "parametric",
          "regulate_inside", "banded_soft"}

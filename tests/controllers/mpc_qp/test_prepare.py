@@ -332,3 +332,45 @@ def test_a_first_observation_without_a_follower_state_is_not_prepared():
     assert ctrl.prepared == 0 and ctrl.prepare_failures == 0
     cmd = ctrl.step(obs)
     assert cmd.fallback and math.isfinite(cmd.jerk)
+
+
+@pytest.mark.parametrize("scenario,overrides,option", [("leader_brake", ("leader.decel=10",), "miss_accel"),
+                                                       ("cut_in", (), "miss_gap")])
+def test_a_step_that_missed_its_prediction_goes_to_the_interior_point_at_once(scenario, overrides, option):
+    # The leader braking at 10 m/s^2 from a constant speed (a_l 0 predicted, -10 observed), or a car
+    # cutting in (the gap shorter by metres): the banded paths' guesses from the prepared answer
+    # failed there (measured: 1-2 candidates and 2 soft factorisations, 0.3-0.4 ms, before the
+    # interior point answered). With miss_accel / miss_gap the step goes to the interior point
+    # without them. Oracle: the same run with the threshold out of reach: the same commands bit for
+    # bit (the interior point starts from the same point), and there the banded paths did try.
+    def run(threshold):
+        sc = load_scenario(shipped_path(scenario), ["controller.options.step_budget=0",
+                                                    f"controller.options.{option}={threshold}", *overrides])
+        ctrl = make_controller("mpc-qp", sc.config_for("mpc-qp"))
+        inner = ctrl.inner
+        banded, soft = inner.paths["banded"], inner.paths["banded_soft"]
+        tried = []
+        step = inner.step
+
+        def recording(obs, step=step):
+            made = soft.factorisations
+            cmd = step(obs)
+            tried.append((cmd.info["status"], banded.tried, soft.factorisations - made))
+            return cmd
+
+        inner.step = recording
+        return simulate(sc, ctrl), tried
+
+    (on, t_on), (off, t_off) = run(3.0 if option == "miss_accel" else 1.0), run(1e9)
+    np.testing.assert_array_equal(on.jerk_cmd, off.jerk_cmd)
+    assert [s for s, _, _ in t_on] == [s for s, _, _ in t_off]
+    # The steps where the threshold sent the step on: interior-point steps with no candidate in
+    # this run and some in the other.
+    skipped = [k for k, ((s, b1, f1), (_, b0, f0)) in enumerate(zip(t_on, t_off, strict=True))
+               if s == SolveStatus.IPM and b1 + f1 == 0 and b0 + f0 > 0]
+    assert len(skipped) >= 1
+    k = skipped[0]
+    if option == "miss_accel":
+        assert abs(on.a_l[k] - on.a_l[k - 1]) > 3.0
+    else:
+        assert on.gap[k] < on.gap[k - 1] - 1.0

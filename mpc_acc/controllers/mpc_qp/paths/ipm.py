@@ -156,7 +156,7 @@ class IpmPath:
         # The prepared step whose QP only this method answered: when the observation matched the
         # prediction, its prepared answer already passes the stopping test on this QP. The test
         # is one residual evaluation, less than the one iteration that the cap above leaves time for.
-        r = self.ipm.certify(*args, warm) if self._certify and warm is not None and mem.left_to_ipm(step) else None
+        r = self.ipm.certify(*args, warm) if self._certify and warm is not None and mem.prepared_hard(step) else None
         if r is not None:
             self.certified += 1
         else:
