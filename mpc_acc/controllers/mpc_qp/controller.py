@@ -85,9 +85,10 @@ Preparation
     own QP and accepts only its optimum; a prediction that missed only costs that
     step the candidates it tries, and one that missed by more than ``miss_gap``
     or ``miss_accel`` (a leader braking hard from a constant speed, a car cutting
-    in) sends the step to the interior point without them. :meth:`MpcQpController.reset` prepares the
-    first step so, from the first observation itself: its grid, matrices and
-    factorisations are then built before the loop starts, not in its first step.
+    in) sends the step to the interior point without them.
+    :meth:`MpcQpController.reset` prepares the first step so, from the first
+    observation itself: its grid, matrices and factorisations are then built
+    before the loop starts, not in its first step.
 
 Fallback
     When the solver fails, raises or returns non-finite values the command

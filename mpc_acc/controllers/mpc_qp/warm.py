@@ -120,11 +120,10 @@ class SolutionMemory:
         a step whose observation missed the preparation's prediction by more than
         :attr:`miss_gap` or :attr:`miss_accel`.
         """
-        tol = 1e-6 * step.dt
-        if abs(step.t0 - self.hard_at) < tol:
+        if self.prepared_hard(step):
             return True
         pred = self.predicted
-        if pred is None or not step.leader or not abs(step.t0 - pred[0]) < tol:
+        if pred is None or not step.leader or not abs(step.t0 - pred[0]) < 1e-6 * step.dt:
             return False
         return abs(step.gap0 - pred[1]) > self.miss_gap or abs(step.a_l - pred[2]) > self.miss_accel
 

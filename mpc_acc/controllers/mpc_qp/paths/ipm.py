@@ -77,7 +77,7 @@ class IpmPath:
         In the compiled kernel, factorise by the stage-wise Riccati recursion
         (:class:`BandedIpm`'s ``riccati``).
     certify : bool
-        On the prepared step left to this path (the memory's ``left_to_ipm``), first
+        On the prepared step left to this path (the memory's ``prepared_hard``), first
         take the prepared answer when it passes the method's stopping test on the
         step's QP (:meth:`BandedIpm.certify`).
     centre : bool
