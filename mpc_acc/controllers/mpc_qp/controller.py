@@ -321,7 +321,7 @@ class MpcQpController(Controller):
                                             polish=soft if o.ipm_polish and isinstance(soft, BandedSoftPath) else None,
                                             backup=backup, compiled=o.ipm_compiled,
                                             riccati=o.ipm_riccati, certify=o.ipm_certify,
-                                            centre=o.ipm_warm_centre)
+                                            centre=o.ipm_warm_centre, warm_up=typical)
             else:
                 self.paths["osqp"] = OsqpPath(self._data, self._memory, o, kkt, banded if o.banded else None)
         else:

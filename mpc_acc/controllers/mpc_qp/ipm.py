@@ -700,6 +700,18 @@ class BandedIpm:
         w[self.eq] = y
         return _finished(x, w, it, reason, res)
 
+    def warm_up(self, Px: FloatArray, Ax: FloatArray, q: FloatArray, lb: FloatArray, ub: FloatArray) -> None:
+        """Compile, or load from numba's cache, the compiled loop on a QP of this layout (one iteration).
+
+        What :meth:`calibrate` does on the way, for a solver with no time budget to
+        measure: the first solve of a process otherwise compiles or loads the kernel
+        (0.5-1 s loaded, 10-20 s compiled) inside the step that needs it. Nothing of
+        the solve is kept.
+        """
+        kept = self.riccati_fallbacks
+        self.solve(Px, Ax, q, lb, ub, max_iter=1)
+        self.riccati_fallbacks = kept
+
     def calibrate(self, Px: FloatArray, Ax: FloatArray, q: FloatArray, lb: FloatArray, ub: FloatArray,
                   repeats: int = 7, margin: float = 1.25) -> float:
         """Measure the cost of one iteration on a QP of this layout and keep it (:attr:`iter_cost_s`).

@@ -398,3 +398,31 @@ def test_centred_warm_starts_end_the_stalls(monkeypatch):
     np.testing.assert_allclose(on.jerk_cmd, off.jerk_cmd, rtol=0, atol=1e-6)
     for key in ("min_gap", "rms_jerk", "collisions"):
         assert on.metrics[key] == pytest.approx(off.metrics[key], abs=1e-9), key
+
+
+def test_the_kernel_is_loaded_at_construction_without_a_budget(monkeypatch):
+    # With step_budget = 0 nothing is calibrated; the interior point's kernel is still compiled or
+    # loaded when the controller is built (one one-iteration solve of the typical QP), not inside
+    # the first step that reaches it (0.5-1 s loaded, 10-20 s compiled). The first step is then
+    # the same as without it.
+    calls = []
+    solve = BandedIpm.solve
+
+    def logged(self, *args, **kw):
+        calls.append(kw.get("max_iter"))
+        return solve(self, *args, **kw)
+
+    monkeypatch.setattr(BandedIpm, "solve", logged)
+    cfg = ControllerConfig(limits=PROFILES["jis-d0801"], detection_range=250.0, horizon=50, v_set=30.0,
+                           solver="ipm", options={"shield": False, "step_budget": 0.0})
+    ctrl = MpcQpController(cfg)
+    assert calls == [1]
+    obs = OBSERVATIONS["outside_envelope"]
+    ctrl.reset(obs)
+    cmd = ctrl.step(obs)
+    calls.clear()
+    monkeypatch.setattr(BandedIpm, "warm_up", lambda self, *args: None)
+    other = MpcQpController(cfg)
+    assert calls == []
+    other.reset(obs)
+    assert other.step(obs).jerk == cmd.jerk and math.isfinite(cmd.jerk)

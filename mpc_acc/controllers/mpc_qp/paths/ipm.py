@@ -83,6 +83,9 @@ class IpmPath:
     centre : bool
         Start the warm solves centred (``ipm_warm_centre``; :meth:`BandedIpm.solve`'s
         ``centre``).
+    warm_up : StepData or None
+        Without a calibration: a QP of the same layout to compile or load the method's
+        kernel on now, not in the first step that needs it (:meth:`BandedIpm.warm_up`).
 
     Attributes
     ----------
@@ -106,7 +109,7 @@ class IpmPath:
     def __init__(self, step: StepData, memory: SolutionMemory, max_iter: int,
                  calibration: StepData | None = None, polish: BandedSoftPath | None = None,
                  backup: OsqpPath | None = None, compiled: bool = True, riccati: bool = True,
-                 certify: bool = True, centre: bool = True) -> None:
+                 certify: bool = True, centre: bool = True, warm_up: StepData | None = None) -> None:
         self._memory = memory
         self._max_iter = max_iter
         self._soft = polish
@@ -120,6 +123,9 @@ class IpmPath:
         if calibration is not None:
             c = calibration
             self.ipm.calibrate(c.Px, c.Ax, c.q, c.lbd, c.ubd)
+        elif warm_up is not None:
+            w = warm_up
+            self.ipm.warm_up(w.Px, w.Ax, w.q, w.lbd, w.ubd)
         self.hits = 0
         self.iterations = 0
 
