@@ -58,8 +58,10 @@ if replays > 0 and seen:
     for r in range(replays):
         c = make_controller("mpc-qp", sc.config_for("mpc-qp"))
         c.reset(seen[0])
-        # idle(sent) since the preparation of the next step; idle() in older trees.
-        idle = c.idle if inspect.signature(c.idle).parameters else (lambda sent: c.idle())
+        # idle(sent) since the preparation of the next step; idle() in older trees, none before.
+        own = getattr(c, "idle", None)
+        idle = (lambda sent: None) if own is None else own if inspect.signature(own).parameters \
+            else (lambda sent: own())
         jerks = []
         gc.disable()
         try:

@@ -30,12 +30,14 @@ The discrete loop realises the ramp with whole steps of jerk ``-J`` and one
 partial step, which loses at most ``J dt^3 / 6`` per ramp against the
 continuous ramp; ``s_min`` absorbs it (the margin test adds ``J dt^3``).
 
-The exact certificate is a minimum over a handful of candidate times (a few
-microseconds of Python). Most steps are far from the boundary, so the shield
-first tries :func:`braking_margin_bound`, a closed-form lower bound of it
-(proved in docs/safety.md); only when the bound does not already reach
-``s_min`` is the exact minimum computed. Every accept/refuse decision is the
-one the exact certificate alone would take.
+The exact certificate is a minimum over a handful of candidate times (10-20
+microseconds of Python, well under one compiled). Most steps are far from the
+boundary, so the shield first tries :func:`braking_margin_bound`, a closed-form
+lower bound of it (proved in docs/safety.md); only when the bound does not
+already reach ``s_min`` is the exact minimum computed. Every accept/refuse
+decision is the one the exact certificate alone would take. With numba both
+run compiled where the limits are constants (a constant finite jerk limit),
+from the same source, bit for bit the Python values.
 """
 
 from __future__ import annotations
@@ -111,7 +113,8 @@ def braking_margin(gap: float, v: float, a: float, v_l: float, lim: LimitProfile
     ``J(v)`` and holds it to a stop; the leader decelerates at ``D_l`` to a
     stop. The gap is piecewise polynomial in time, so its minimum is found
     exactly among the ends, the phase changes and the roots of the relative
-    speed (scalar arithmetic, a few microseconds).
+    speed (scalar arithmetic: :func:`_margin_exact`, which the shield runs
+    compiled).
 
     Parameters
     ----------
@@ -121,44 +124,18 @@ def braking_margin(gap: float, v: float, a: float, v_l: float, lim: LimitProfile
         Follower's comfort limits (``a_min`` and the jerk limit at ``v``).
     D_l : float
         Leader's deceleration [m/s^2], > 0.
+
+    Returns
+    -------
+    float
+        The smallest gap [m]; ``gap`` itself when a limit is not finite, NaN when
+        the speed or the acceleration is NaN.
     """
     D = -lim.a_min
     J = lim.jerk_limit_at(v)
     if not (math.isfinite(D) and math.isfinite(J)):
         return gap
-    v = max(v, 0.0)
-    v_l = max(v_l, 0.0)
-    a = max(a, -D)  # braking harder than -D already: counting it as -D is conservative
-    t_r = (a + D) / J
-    disc = a * a + 2.0 * J * v
-    # Clamped at 0: at standstill with a denormal deceleration (a = -1e-200, a*a underflows)
-    # the root comes out a hair negative and no candidate time would be left.
-    t_stop_ramp = max(0.0, (a + math.sqrt(disc)) / J) if disc >= 0.0 else math.inf
-    if t_stop_ramp <= t_r:
-        t_r = t_fs = t_stop_ramp
-        v_r = x_r = 0.0
-    else:
-        v_r = v + a * t_r - 0.5 * J * t_r * t_r
-        x_r = v * t_r + 0.5 * a * t_r * t_r - J * t_r**3 / 6.0
-        t_fs = t_r + v_r / D
-    t_l = v_l / D_l
-
-    def g(t: float) -> float:
-        if t <= t_r:
-            x_f = v * t + 0.5 * a * t * t - J * t**3 / 6.0
-        else:
-            tau = min(t, t_fs) - t_r
-            x_f = x_r + v_r * tau - 0.5 * D * tau * tau
-        tl = min(t, t_l)
-        return gap + v_l * tl - 0.5 * D_l * tl * tl - x_f
-
-    cand = [0.0, t_fs]
-    # Relative speed v_f - v_l on [0, t_r] (leader braking): -J/2 t^2 + (a + D_l) t + (v - v_l);
-    # with the leader stopped: -J/2 t^2 + a t + v. On the hold phase it is linear.
-    cand += _quadratic_roots(-0.5 * J, a + D_l, v - v_l) + _quadratic_roots(-0.5 * J, a, v)
-    cand += [t_r + r for r in _quadratic_roots(0.0, D_l - D, v_r - v_l + D_l * t_r)]
-    cand += [t_r, t_l]
-    return min(g(t) for t in cand if 0.0 <= t <= t_fs)
+    return _margin_exact(gap, v, a, v_l, D, J, D_l)
 
 
 def braking_margin_bound(gap: float, v: float, a: float, v_l: float, lim: LimitProfile, D_l: float,
@@ -220,6 +197,100 @@ def _margin_bound(gap: float, v: float, a: float, v_l: float, D: float, J: float
     return (end if end < gap else gap) - 1e-9 * (1.0 + abs(gap) + abs(x_f) + abs(x_l))
 
 
+def _roots(c2: float, c1: float, c0: float) -> tuple[int, float, float]:
+    """:func:`_quadratic_roots` as ``(count, first, second)``: the same roots in the same order."""
+    if abs(c2) < 1e-15:
+        if abs(c1) > 1e-15:
+            return 1, -c0 / c1, math.nan
+        return 0, math.nan, math.nan
+    disc = c1 * c1 - 4.0 * c2 * c0
+    if disc < 0.0:
+        return 0, math.nan, math.nan
+    sq = math.sqrt(disc)
+    q = -0.5 * (c1 + (sq if c1 >= 0.0 else -sq))
+    if q != 0.0:
+        return 2, q / c2, c0 / q
+    return 1, q / c2, math.nan
+
+
+def _gap_at(t: float, gap: float, v: float, a: float, v_l: float, D: float, J: float, D_l: float, t_r: float,
+            t_fs: float, v_r: float, x_r: float, t_l: float) -> float:
+    """The braking model's gap at time ``t`` (:func:`_margin_exact`'s phases)."""
+    if t <= t_r:
+        x_f = v * t + 0.5 * a * t * t - J * math.pow(t, 3.0) / 6.0
+    else:
+        tau = (t_fs if t_fs < t else t) - t_r
+        x_f = x_r + v_r * tau - 0.5 * D * tau * tau
+    tl = t_l if t_l < t else t
+    return gap + v_l * tl - 0.5 * D_l * tl * tl - x_f
+
+
+def _lower(best: float, have: bool, t: float, gap: float, v: float, a: float, v_l: float, D: float, J: float,
+           D_l: float, t_r: float, t_fs: float, v_r: float, x_r: float, t_l: float) -> tuple[float, bool]:
+    """One candidate time of the minimum: the builtin ``min``'s rule (the first of equal values)."""
+    if not (0.0 <= t <= t_fs):
+        return best, have
+    g = _gap_at(t, gap, v, a, v_l, D, J, D_l, t_r, t_fs, v_r, x_r, t_l)
+    if not have or g < best:
+        return g, True
+    return best, True
+
+
+def _margin_exact(gap: float, v: float, a: float, v_l: float, D: float, J: float, D_l: float) -> float:
+    """:func:`braking_margin` for finite ``D = -a_min`` and ``J`` (NaN when no candidate time is left).
+
+    Written out from the builtins (``max``, ``min`` over the candidates, ``**``
+    as ``math.pow``) in their order, so that its compiled copy returns the same
+    value bit for bit.
+    """
+    if 0.0 > v:
+        v = 0.0
+    if 0.0 > v_l:
+        v_l = 0.0
+    if -D > a:
+        a = -D  # braking harder than -D already: counting it as -D is conservative
+    t_r = (a + D) / J
+    disc = a * a + 2.0 * J * v
+    # Clamped at 0: at standstill with a denormal deceleration (a = -1e-200, a*a underflows)
+    # the root comes out a hair negative and no candidate time would be left.
+    if disc >= 0.0:
+        t_stop_ramp = (a + math.sqrt(disc)) / J
+        if not t_stop_ramp > 0.0:
+            t_stop_ramp = 0.0
+    else:
+        t_stop_ramp = math.inf
+    if t_stop_ramp <= t_r:
+        t_r = t_fs = t_stop_ramp
+        v_r = x_r = 0.0
+    else:
+        v_r = v + a * t_r - 0.5 * J * t_r * t_r
+        x_r = v * t_r + 0.5 * a * t_r * t_r - J * math.pow(t_r, 3.0) / 6.0
+        t_fs = t_r + v_r / D
+    t_l = v_l / D_l
+    p = (gap, v, a, v_l, D, J, D_l, t_r, t_fs, v_r, x_r, t_l)
+    # The candidates: the ends, the roots of the relative speed v_f - v_l on [0, t_r] with the
+    # leader braking (-J/2 t^2 + (a + D_l) t + (v - v_l)) and stopped (-J/2 t^2 + a t + v), its
+    # root on the hold phase (linear), the phase changes.
+    best, have = _lower(math.nan, False, 0.0, *p)
+    best, have = _lower(best, have, t_fs, *p)
+    n, r0, r1 = _roots(-0.5 * J, a + D_l, v - v_l)
+    if n > 0:
+        best, have = _lower(best, have, r0, *p)
+    if n > 1:
+        best, have = _lower(best, have, r1, *p)
+    n, r0, r1 = _roots(-0.5 * J, a, v)
+    if n > 0:
+        best, have = _lower(best, have, r0, *p)
+    if n > 1:
+        best, have = _lower(best, have, r1, *p)
+    n, r0, r1 = _roots(0.0, D_l - D, v_r - v_l + D_l * t_r)
+    if n > 0:
+        best, have = _lower(best, have, t_r + r0, *p)
+    best, have = _lower(best, have, t_r, *p)
+    best, have = _lower(best, have, t_l, *p)
+    return best
+
+
 def _next_state(gap: float, v: float, a: float, v_l: float, jerk: float, D_l: float, dt: float, dt2: float,
                 dt3: float) -> tuple[float, float, float, float]:
     """``(gap, v, a, v_l)`` after one step of ``jerk``, the leader braking at ``D_l`` from now.
@@ -259,32 +330,47 @@ def _next_margin_bound(gap: float, v: float, a: float, v_l: float, jerk: float, 
     return _margin_bound(gap1, v1, a1, v_l1, D, J, D_l) - allowance
 
 
-_COMPILED_BOUND: Any = None
+_COMPILED: Any = None
 
 
-def _compiled_bound() -> Any:
-    """:func:`_next_margin_bound` compiled (numba, cached on disk), or None without numba.
+def _compiled() -> Any:
+    """The shield's scalar tests compiled (numba, cached on disk), or None without numba.
 
-    Compiled from copies of the four functions whose globals name the compiled
-    callees: the module's own functions stay Python (the fallback, and the oracle
-    the tests compare the compiled one with).
+    A namespace of :func:`_next_margin_bound` (``bound``) and :func:`_margin_exact`
+    (``exact``), compiled from copies of the functions whose globals name the
+    compiled callees: the module's own functions stay Python (the fallback, and
+    the oracle the tests compare the compiled ones with).
     """
-    global _COMPILED_BOUND
-    if _COMPILED_BOUND is None:
+    global _COMPILED
+    if _COMPILED is None:
         if importlib.util.find_spec("numba") is None:
-            _COMPILED_BOUND = False
+            _COMPILED = False
         else:
             import numba
 
             jit = numba.njit(cache=True, nogil=True)
             g = dict(globals())
-            for name in ("_margin_bound", "_leader_step", "_next_state", "_next_margin_bound"):
+            for name in ("_margin_bound", "_leader_step", "_next_state", "_next_margin_bound", "_roots", "_gap_at",
+                         "_lower", "_margin_exact"):
                 f = globals()[name]
                 g[name] = jit(types.FunctionType(f.__code__, g, name))
-            fn = g["_next_margin_bound"]
-            fn(40.0, 20.0, 0.0, 20.0, 0.0, 3.0, 0.1, 0.01, 0.001, 3.0, 2.5, 0.0025)  # compile or load now
-            _COMPILED_BOUND = fn
-    return _COMPILED_BOUND or None
+            bound, exact = g["_next_margin_bound"], g["_margin_exact"]
+            bound(40.0, 20.0, 0.0, 20.0, 0.0, 3.0, 0.1, 0.01, 0.001, 3.0, 2.5, 0.0025)  # compile or load now
+            exact(40.0, 20.0, 0.0, 20.0, 3.0, 2.5, 3.0)
+            _COMPILED = types.SimpleNamespace(bound=bound, exact=exact)
+    return _COMPILED or None
+
+
+def _compiled_bound() -> Any:
+    """:func:`_next_margin_bound` compiled, or None without numba (:func:`_compiled`)."""
+    c = _compiled()
+    return c.bound if c is not None else None
+
+
+def _compiled_exact() -> Any:
+    """:func:`_margin_exact` compiled, or None without numba (:func:`_compiled`)."""
+    c = _compiled()
+    return c.exact if c is not None else None
 
 
 def _peak_displacement(v: float, a: float, jerk: float, dt: float) -> float:
@@ -349,6 +435,9 @@ class SafetyShield(Controller):
         self._allowance = self._J_const * self._dt3 if self._J_const is not None else math.nan
         self._bound = _compiled_bound() if (self._J_const is not None and self._limits_finite
                                             and not self._model_coordinates) else None
+        # The exact certificate compiled where its limits are the same floats every step (a
+        # constant finite jerk limit, finite a_min), in either coordinates.
+        self._exact = _compiled_exact() if (self._J_const is not None and self._limits_finite) else None
 
     @property
     def failures(self) -> int:
@@ -430,6 +519,9 @@ class SafetyShield(Controller):
                 self.cheap_hits += 1
                 return True
         self.exact_checks += 1
+        exact = self._exact
+        if exact is not None:  # braking_margin with J = J0 and D finite, compiled: bit for bit
+            return exact(gap1, v1, a1, v_l1, self._D, J0, D_l) - allowance >= threshold
         return braking_margin(gap1, v1, a1, v_l1, lim, D_l) - allowance >= threshold
 
     def _tracked(self, obs: Observation, prev_va: tuple[float, float]) -> Observation:

@@ -198,3 +198,103 @@ def test_the_shield_runs_the_cheap_test_compiled_where_it_can():
     assert SafetyShield(FixedJerk(ControllerConfig(limits=iso), 0.0, mode="inner"))._bound is None
     lagged = ControllerConfig(limits=jis, actuator_lag=0.3)
     assert SafetyShield(FixedJerk(lagged, 0.0, mode="inner"))._bound is None
+
+
+def _margin_oracle(gap: float, v: float, a: float, v_l: float, lim: LimitProfile, D_l: float) -> float:
+    """braking_margin as it was written before its compiled form: closures, lists and the builtins."""
+    D = -lim.a_min
+    J = lim.jerk_limit_at(v)
+    if not (math.isfinite(D) and math.isfinite(J)):
+        return gap
+    v = max(v, 0.0)
+    v_l = max(v_l, 0.0)
+    a = max(a, -D)
+    t_r = (a + D) / J
+    disc = a * a + 2.0 * J * v
+    t_stop_ramp = max(0.0, (a + math.sqrt(disc)) / J) if disc >= 0.0 else math.inf
+    if t_stop_ramp <= t_r:
+        t_r = t_fs = t_stop_ramp
+        v_r = x_r = 0.0
+    else:
+        v_r = v + a * t_r - 0.5 * J * t_r * t_r
+        x_r = v * t_r + 0.5 * a * t_r * t_r - J * t_r**3 / 6.0
+        t_fs = t_r + v_r / D
+    t_l = v_l / D_l
+
+    def g(t: float) -> float:
+        if t <= t_r:
+            x_f = v * t + 0.5 * a * t * t - J * t**3 / 6.0
+        else:
+            tau = min(t, t_fs) - t_r
+            x_f = x_r + v_r * tau - 0.5 * D * tau * tau
+        tl = min(t, t_l)
+        return gap + v_l * tl - 0.5 * D_l * tl * tl - x_f
+
+    def roots(c2: float, c1: float, c0: float) -> list[float]:
+        if abs(c2) < 1e-15:
+            return [-c0 / c1] if abs(c1) > 1e-15 else []
+        d = c1 * c1 - 4.0 * c2 * c0
+        if d < 0.0:
+            return []
+        sq = math.sqrt(d)
+        q = -0.5 * (c1 + (sq if c1 >= 0.0 else -sq))
+        return [q / c2, c0 / q] if q != 0.0 else [q / c2]
+
+    cand = [0.0, t_fs, *roots(-0.5 * J, a + D_l, v - v_l), *roots(-0.5 * J, a, v)]
+    cand += [t_r + r for r in roots(0.0, D_l - D, v_r - v_l + D_l * t_r)]
+    cand += [t_r, t_l]
+    vals = [g(t) for t in cand if 0.0 <= t <= t_fs]
+    return min(vals) if vals else math.nan  # (the builtin min raised on none: NaN inputs)
+
+
+def _same_float(x: float, y: float) -> bool:
+    """Equal bit for bit as floats: the same value and sign (-0.0 too), or both NaN."""
+    if math.isnan(x) or math.isnan(y):
+        return math.isnan(x) and math.isnan(y)
+    return x == y and math.copysign(1.0, x) == math.copysign(1.0, y)
+
+
+@settings(max_examples=3000, deadline=None, derandomize=True)
+@given(gap=st.one_of(st.floats(-5.0, 200.0), edge), v=st.one_of(speed, st.floats(-1.0, 0.0), edge),
+       a=st.one_of(accel, st.floats(-12.0, -3.0), edge), v_l=st.one_of(speed, st.floats(-1.0, 0.0), edge),
+       D_l=st.one_of(st.floats(0.5, 12.0), st.just(3.0)), name=st.sampled_from(PROFILE_NAMES))
+def test_the_exact_certificate_is_the_one_before_bit_for_bit_also_compiled(gap, v, a, v_l, D_l, name):
+    # The shield's exact test now runs written out (_margin_exact) and compiled; a value that
+    # moved by one rounding could turn a refusal into a pass. Both are compared with the code
+    # before (closures, lists, the builtins' max, min and **), the compiled one where the shield
+    # uses it (a constant finite jerk limit: jis-d0801).
+    lim = PROFILES[name]
+    want = _margin_oracle(gap, v, a, v_l, lim, D_l)
+    assert _same_float(braking_margin(gap, v, a, v_l, lim, D_l), want)
+    compiled = safety._compiled_exact()
+    if compiled is not None and lim.jerk_is_constant:
+        got = compiled(gap, v, a, v_l, -lim.a_min, float(lim.jerk_values[0]), D_l)
+        assert _same_float(got, want)
+
+
+def test_the_shield_runs_the_exact_certificate_compiled_where_it_can():
+    # Compiled with a constant finite jerk limit, in the plant's and in the lag model's
+    # coordinates; braking_margin in Python with a speed-dependent one. The exact checks of a
+    # braking leader outside the envelope then give the same commands either way.
+    jis, iso = PROFILES["jis-d0801"], PROFILES["iso-15622-2018"]
+    compiled = safety._compiled_exact()
+    assert SafetyShield(FixedJerk(ControllerConfig(limits=jis), 0.0, mode="inner"))._exact is compiled
+    assert SafetyShield(FixedJerk(ControllerConfig(limits=jis, actuator_lag=0.3), 0.0, mode="inner"))._exact \
+        is compiled
+    assert SafetyShield(FixedJerk(ControllerConfig(limits=iso), 0.0, mode="inner"))._exact is None
+    if compiled is None:
+        return
+    cfg = ControllerConfig(limits=jis, dt=0.1)
+    leader = PiecewiseAccelLeader(20.0, (0.0, 3.0, 5.0), (0.0, -8.0, 0.0))  # 8 m/s^2: outside the envelope
+    runs = []
+    for use in (True, False):
+        ctrl = make_controller("mpc-qp", cfg)
+        assert isinstance(ctrl, SafetyShield)
+        if not use:
+            ctrl._exact = None
+        sc = Scenario(name="brake6", v0=20.0, a0=0.0, gap0=30.0, leader=leader, duration=12.0, dt=0.1,
+                      limits=jis, controller="mpc-qp", config=cfg)
+        runs.append((simulate(sc, ctrl), ctrl.exact_checks))
+    (fast, n_fast), (slow, n_slow) = runs
+    assert n_fast == n_slow >= 10  # the exact test decided steps
+    assert np.array_equal(fast.jerk_cmd, slow.jerk_cmd)
