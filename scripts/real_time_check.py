@@ -1,7 +1,7 @@
 """The real-time runs of issue 12 in one or two source trees: step-time tails and closed-loop metrics.
 
     python scripts/real_time_check.py [--a OLD_TREE] [--b NEW_TREE] [--repeats 3] [--json OUT]
-                                      [--b-set KEY=VALUE ...] [--replay K]
+                                      [--b-set KEY=VALUE ...] [--replay K] [--quiet Q]
 
 Runs shielded mpc-qp (the defaults, N = 50) on every shipped closed-loop scenario,
 on us06 and wltc_3b at ``simulation.dt = 0.05`` and on leader_brake with
@@ -20,6 +20,16 @@ process, and the least time of each step over those replays gives a second
 median, p99 and max (the best over the repeats): the same work per step with
 most of a noisy machine's noise removed (6-10 us below the closed loop's
 medians, whose steps start with the plant's work in the caches).
+
+Each repeat also times a speed probe (a fixed pure-Python loop, after 0.3 s of
+spinning the core up) just before and just after its closed loop. A repeat
+is *quiet* when both probes took at most ``QUIET_RATIO`` (1.25) times the fastest
+probe of the whole check; a "quiet" line gives the median, p99 and max over
+the quiet repeats only (the worst, and in brackets the median). ``--quiet Q``
+runs more repeats (A and B alike, at most 3 Q in all) until every run has Q
+quiet ones. On a shared host this machine has phases of seconds in which
+everything, the probe too, runs up to 2x slower: a closed loop inside one
+measures the host, not the controller.
 """
 
 from __future__ import annotations
@@ -44,7 +54,24 @@ ctrl = make_controller("mpc-qp", sc.config_for("mpc-qp"))
 seen = []
 step = ctrl.step
 ctrl.step = lambda obs: (seen.append(obs), step(obs))[1]
+
+def probe():
+    # The machine's speed: the least time of a fixed pure-Python loop (~0.35 ms at full speed).
+    best = 1e9
+    for _ in range(10):
+        t0 = time.perf_counter()
+        x = 0.0
+        for i in range(2000):
+            x = max(x, i * 3.0)
+        best = min(best, time.perf_counter() - t0)
+    return best
+
+t_spin = time.perf_counter() + 0.3
+while time.perf_counter() < t_spin:  # a core just woken from idle runs slow for a while
+    pass
+probe_before = probe()
 res = simulate(sc, ctrl)
+probe_after = probe()
 st = np.asarray(res.step_time)
 s, m = res.solver, res.metrics
 lv = m["limit_violations"]
@@ -78,7 +105,7 @@ if replays > 0 and seen:
     least = T.min(axis=0)
     replay = {"replay_median": float(np.median(least)), "replay_p99": float(np.percentile(least, 99)),
               "replay_max": float(least.max()), "replay_same": bool(same)}
-print(json.dumps({**replay,
+print(json.dumps({**replay, "probe_before": probe_before, "probe_after": probe_after,
     "median": float(np.median(st)), "p99": float(np.percentile(st, 99)), "max": float(st.max()),
     "max_period": float(s.get("max_period_s", st.max())), "cpu_of_max": s.get("cpu_of_max_step_s"),
     "over_budget": int(s.get("over_budget_steps", 0)), "deadline_misses": int(s.get("deadline_misses", 0)),
@@ -105,6 +132,27 @@ def _run(tree: str, scenario: str, extra: tuple[str, ...], replays: int = 0) -> 
     return dict(json.loads(out.stdout.strip().splitlines()[-1]))
 
 
+QUIET_RATIO = 1.25
+"""A repeat is quiet when its speed probes, before and after the closed loop, took at most this
+times the fastest probe of the whole check: this machine (a VM on a shared host) has phases of
+seconds in which everything runs up to 2x slower, and a run inside one measures the host."""
+
+
+def _fastest(got: dict[str, dict[str, list[dict[str, object]]]]) -> float | None:
+    """The fastest speed probe of every repeat so far (None: trees without probes)."""
+    ps = [float(r[k]) for tr in got.values() for rs in tr.values() for r in rs  # type: ignore[arg-type]
+          for k in ("probe_before", "probe_after") if k in r]
+    return min(ps) if ps else None
+
+
+def _quiet(r: dict[str, object], ref: float | None) -> bool:
+    """Whether the machine ran at full speed around this repeat (:data:`QUIET_RATIO`)."""
+    if ref is None or "probe_before" not in r:
+        return False
+    worst = max(float(r["probe_before"]), float(r["probe_after"]))  # type: ignore[arg-type]
+    return worst <= QUIET_RATIO * ref
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--a", default=None, help="the baseline tree (a checkout's root); none: only --b")
@@ -117,16 +165,33 @@ def main() -> int:
     ap.add_argument("--replay", type=int, default=0, metavar="K",
                     help="also replay each run's observations K times to fresh controllers and report the "
                     "least time of each step (the same work per step: most of a noisy machine's noise gone)")
+    ap.add_argument("--quiet", type=int, default=0, metavar="Q",
+                    help="run each run again (at most 3 Q times in all) until Q of its repeats were quiet "
+                    "(the machine's speed probe before and after it within QUIET_RATIO of the fastest seen)")
     args = ap.parse_args()
     trees = {"B": args.b} if args.a is None else {"A": args.a, "B": args.b}
     only = set(filter(None, args.only.split(",")))
     runs = [r for r in RUNS if not only or r[0] in only]
     got: dict[str, dict[str, list[dict[str, object]]]] = {label: {t: [] for t in trees} for label, _, _ in runs}
+
+    def one(label: str, scn: str, extra: tuple[str, ...], t: str) -> None:
+        more = tuple(args.b_set) if t == "B" else ()
+        got[label][t].append(_run(trees[t], scn, (*extra, *more), args.replay))
+
     for _ in range(args.repeats):
         for label, scn, extra in runs:
-            for t, tree in trees.items():
-                more = tuple(args.b_set) if t == "B" else ()
-                got[label][t].append(_run(tree, scn, (*extra, *more), args.replay))
+            for t in trees:
+                one(label, scn, extra, t)
+    for _ in range(3 * args.quiet):  # more repeats where too few were quiet, A and B alike
+        ref = _fastest(got)
+        short = [(label, scn, extra) for label, scn, extra in runs
+                 if min(sum(_quiet(r, ref) for r in got[label][t]) for t in trees) < args.quiet]
+        if not short or len(got[short[0][0]]["B"]) >= 3 * args.quiet:
+            break
+        for label, scn, extra in short:
+            for t in trees:
+                one(label, scn, extra, t)
+    ref = _fastest(got)
     print(f"{'run':24s} tree {'median us':>9s} {'p99 us':>8s} {'max us':>8s} {'cpu@max':>8s} {'+idle us':>8s} "
           f"{'>budget':>7s} {'deadl.':>6s} {'min_gap':>9s} {'rms_jerk':>9s} {'viol':>4s} {'coll':>4s}")
     for label, _, _ in runs:
@@ -144,8 +209,18 @@ def main() -> int:
             r0 = rs[0]
             print(f"{label:24s} {t:4s} {med:9.1f} {p99:8.0f} {mx:8.0f} {cpu} {mp:8.0f} "
                   f"{max(int(r['over_budget']) for r in rs):7d} "  # type: ignore[call-overload]
-                  f"{max(int(r['deadline_misses']) for r in rs):6d} {float(r0['min_gap']):9.4f} "  # type: ignore[call-overload]
+                  f"{max(int(r['deadline_misses']) for r in rs):6d} {float(r0['min_gap']):9.4f} "  # type: ignore[call-overload,arg-type]
                   f"{float(r0['rms_jerk']):9.4f} {r0['violations']!s:>4s} {r0['collisions']!s:>4s}")  # type: ignore[arg-type]
+            qs = [r for r in rs if _quiet(r, ref)]
+            if qs:
+                print(f"{'':24s} {t:4s} quiet {len(qs)} of {len(rs)}: median "
+                      f"{float(np.median([float(r['median']) for r in qs])) * 1e6:.1f} "  # type: ignore[arg-type]
+                      f"p99 {max(float(r['p99']) for r in qs) * 1e6:.0f} "  # type: ignore[arg-type]
+                      f"(median {float(np.median([float(r['p99']) for r in qs])) * 1e6:.0f}) "  # type: ignore[arg-type]
+                      f"max {max(float(r['max']) for r in qs) * 1e6:.0f} "  # type: ignore[arg-type]
+                      f"(median {float(np.median([float(r['max']) for r in qs])) * 1e6:.0f}) us")  # type: ignore[arg-type]
+            elif ref is not None:
+                print(f"{'':24s} {t:4s} quiet 0 of {len(rs)}")
             if "replay_median" in r0:
                 rmed = min(float(r["replay_median"]) for r in rs) * 1e6  # type: ignore[arg-type]
                 rp99 = min(float(r["replay_p99"]) for r in rs) * 1e6  # type: ignore[arg-type]
