@@ -24,8 +24,10 @@ medians, whose steps start with the plant's work in the caches).
 Each repeat also times a speed probe (a fixed pure-Python loop, after 0.3 s of
 spinning the core up) just before and just after its closed loop. A repeat
 is *quiet* when both probes took at most ``QUIET_RATIO`` (1.25) times the fastest
-probe of the whole check; a "quiet" line gives the median, p99 and max over
-the quiet repeats only (the worst, and in brackets the median). ``--quiet Q``
+probe of the whole check and its median step at most ``MEDIAN_RATIO`` (1.15) times
+the least median of the same run and tree (a slow phase between the probes); a
+"quiet" line gives the median, p99 and max over the quiet repeats only (the
+worst, and in brackets the median). ``--quiet Q``
 runs more repeats (A and B alike, at most 3 Q in all) until every run has Q
 quiet ones. On a shared host this machine has phases of seconds in which
 everything, the probe too, runs up to 2x slower: a closed loop inside one
@@ -145,12 +147,18 @@ def _fastest(got: dict[str, dict[str, list[dict[str, object]]]]) -> float | None
     return min(ps) if ps else None
 
 
-def _quiet(r: dict[str, object], ref: float | None) -> bool:
-    """Whether the machine ran at full speed around this repeat (:data:`QUIET_RATIO`)."""
+MEDIAN_RATIO = 1.15
+"""... and its median step at most this times the least median of the same run and tree: a slow
+phase that starts and ends between the two probes still lifts the median of the steps inside it."""
+
+
+def _quiet(r: dict[str, object], ref: float | None, rs: list[dict[str, object]]) -> bool:
+    """Whether the machine ran at full speed around this repeat of the repeats ``rs`` (:data:`QUIET_RATIO`)."""
     if ref is None or "probe_before" not in r:
         return False
     worst = max(float(r["probe_before"]), float(r["probe_after"]))  # type: ignore[arg-type]
-    return worst <= QUIET_RATIO * ref
+    least = min(float(o["median"]) for o in rs)  # type: ignore[arg-type]
+    return worst <= QUIET_RATIO * ref and float(r["median"]) <= MEDIAN_RATIO * least  # type: ignore[arg-type]
 
 
 def main() -> int:
@@ -185,7 +193,7 @@ def main() -> int:
     for _ in range(3 * args.quiet):  # more repeats where too few were quiet, A and B alike
         ref = _fastest(got)
         short = [(label, scn, extra) for label, scn, extra in runs
-                 if min(sum(_quiet(r, ref) for r in got[label][t]) for t in trees) < args.quiet]
+                 if min(sum(_quiet(r, ref, got[label][t]) for r in got[label][t]) for t in trees) < args.quiet]
         if not short or len(got[short[0][0]]["B"]) >= 3 * args.quiet:
             break
         for label, scn, extra in short:
@@ -211,7 +219,7 @@ def main() -> int:
                   f"{max(int(r['over_budget']) for r in rs):7d} "  # type: ignore[call-overload]
                   f"{max(int(r['deadline_misses']) for r in rs):6d} {float(r0['min_gap']):9.4f} "  # type: ignore[call-overload,arg-type]
                   f"{float(r0['rms_jerk']):9.4f} {r0['violations']!s:>4s} {r0['collisions']!s:>4s}")  # type: ignore[arg-type]
-            qs = [r for r in rs if _quiet(r, ref)]
+            qs = [r for r in rs if _quiet(r, ref, rs)]
             if qs:
                 print(f"{'':24s} {t:4s} quiet {len(qs)} of {len(rs)}: median "
                       f"{float(np.median([float(r['median']) for r in qs])) * 1e6:.1f} "  # type: ignore[arg-type]
