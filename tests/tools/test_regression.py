@@ -46,7 +46,10 @@ e62afcc (bit for bit what that commit gives there). Session 14's centred warm st
 interior point (``ipm_warm_centre``) moved 6 mpc-qp runs: udds by 5.0e-7, udds and us06 at
 dt = 0.2 by 6.8e-8 (one answer each moved between the banded path and a map), us06 by
 1.5e-10, leader_brake (also at dt = 0.2) by 4.4e-14: interior-point answers, each within
-its tolerance, that the later exact paths start from. Regenerate it only for an
+its tolerance, that the later exact paths start from. Session 15's arrival horizons
+rounded to 1e-9 s (``data.T_QUANTUM``: the prepared step's grid is the one the step asks
+for) moved 8 mpc-qp runs by at most 8.1e-11 (sine_leader; udds and us06 9.8e-13), every
+count equal. Regenerate it only for an
 intended change of behaviour, and say why in the commit::
 
     python scripts/regression.py --duration 10 --out tests/data/regression_10s.npz

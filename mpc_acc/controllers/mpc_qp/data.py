@@ -62,6 +62,10 @@ except ImportError:  # pragma: no cover
 _GRID, _BOUNDS, _MATRICES = Stage.GRID, Stage.BOUNDS, Stage.MATRICES
 _CACHE_GRIDS = 8  # grids kept (the shrinking approach horizon makes one per step)
 _CACHE_P = 16  # P value vectors kept
+T_QUANTUM = 1e-9
+"""An arrival horizon's length is rounded to this [s]: it keys the grid and every cache built on it,
+and the step prepared for ``t + dt`` must find the one the observation at ``(k + 1) dt`` asks for
+(the two differ by a rounding: on us06 at dt = 0.05, 768 steps rebuilt their grid for that)."""
 
 
 class StepData:
@@ -204,6 +208,8 @@ class StepData:
                 # (t_rem = 0) rather than tracking from the arrival on, whose weights (and so
                 # P) would change every step of the last N dt of each approach.
                 t_rem = 0.0
+            elif t_rem > NT:
+                t_rem = round(t_rem / T_QUANTUM) * T_QUANTUM  # the horizon: a cache key (T_QUANTUM)
             T_h = NT if NT > t_rem else t_rem
         else:
             t_rem = 0.0

@@ -18,6 +18,7 @@ from hypothesis import strategies as st
 from mpc_acc.approach.closed_form import approach_coefficients, evaluate
 from mpc_acc.controllers import ControllerConfig, Observation, make_controller
 from mpc_acc.controllers.common.prediction import leader_prediction
+from mpc_acc.controllers.mpc_qp.data import T_QUANTUM
 from mpc_acc.controllers.mpc_qp.fastpath import LIMITS, certify, first_violation, terminal_regulator, terminal_weights
 from mpc_acc.controllers.mpc_qp.options import MpcQpOptions
 from mpc_acc.limits import PROFILES
@@ -228,7 +229,8 @@ def test_matches_mpc_qp_plan(name, opt):
     T = _reaching_time(cfg, obs)
     assert T >= cfg.horizon * cfg.dt
     plan = ctrl.plan(obs, t_rem=T)
-    assert plan.ok and plan.t[-1] == pytest.approx(T, rel=1e-12)
+    # The arrival horizon is rounded to data.T_QUANTUM (1e-9 s): a cache key.
+    assert plan.ok and abs(plan.t[-1] - T) <= 0.5 * T_QUANTUM + 1e-12 * T
     args, bounds = _qp_inputs(cfg, plan, obs)
     gap, v, a, u = terminal_regulator(*args)
     # No limit binds, so the regulator's plan is the QP's optimum ...

@@ -247,9 +247,12 @@ def test_polished_closed_loop_matches_the_unpolished_one():
 def test_a_solve_the_method_fails_is_handed_to_osqp(backup):
     # N = 5 stretched to a far arrival (12 s stages) while braking below a_min: a badly scaled
     # QP (terminal weights ~1e7 against jerk weights ~0.2) on which the interior point with the
-    # band LU fails; with the backup OSQP answers it, at clarabel's optimum.
+    # band LU fails; with the backup OSQP answers it, at clarabel's optimum. (Whether the band
+    # LU fails is a matter of rounding: of t_rem = 45.0, 45.1, ..., 51.0 it fails on 25, among
+    # them 49.7, which the Riccati recursion solves; 49.9 failed until the arrival horizon was
+    # rounded to data.T_QUANTUM.)
     ctrl = MpcQpController(_cfg(5, ipm_backup=backup, ipm_riccati=False))
-    plan = ctrl.plan(Observation(0.0, 2.0, -4.0, 10.0, 0.0, 0.0), t_rem=49.9)
+    plan = ctrl.plan(Observation(0.0, 2.0, -4.0, 10.0, 0.0, 0.0), t_rem=49.7)
     path = ctrl.paths["ipm"]
     assert path.hits == 0
     if not backup:
@@ -276,7 +279,7 @@ def test_riccati_solves_the_badly_scaled_qp_the_band_lu_fails():
     # optimum (cost and rows), without OSQP.
     pytest.importorskip("numba")
     ctrl = MpcQpController(_cfg(5, ipm_backup=True))
-    plan = ctrl.plan(Observation(0.0, 2.0, -4.0, 10.0, 0.0, 0.0), t_rem=49.9)
+    plan = ctrl.plan(Observation(0.0, 2.0, -4.0, 10.0, 0.0, 0.0), t_rem=49.7)
     path = ctrl.paths["ipm"]
     assert path.ipm.riccati
     assert plan.ok and path.hits == 1 and path.handed_over == 0

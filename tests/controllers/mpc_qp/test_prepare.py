@@ -374,3 +374,55 @@ def test_a_step_that_missed_its_prediction_goes_to_the_interior_point_at_once(sc
         assert abs(on.a_l[k] - on.a_l[k - 1]) > 3.0
     else:
         assert on.gap[k] < on.gap[k - 1] - 1.0
+
+
+@pytest.mark.parametrize("scenario,overrides", [("us06", ("simulation.dt=0.05", "simulation.duration=120")),
+                                                ("us06", ("simulation.duration=300",))])
+def test_the_prepared_arrival_horizon_is_the_one_the_step_asks_for(scenario, overrides):
+    # The preparation plans for t + dt, the simulator observes at (k + 1) dt: the two arrival
+    # horizons t_arrival - t differ by a rounding, and the horizon's length keys its grid (and
+    # everything built on it). Rounded to T_QUANTUM, the step finds the grid prepared for it:
+    # no step of these approaches builds a grid (before: 768 steps of us06 at dt = 0.05). Oracle
+    # without the rounding: the same run, whose steps did build grids within 1e-9 s of one in the
+    # cache, with the same metrics to 1e-6.
+    from mpc_acc.controllers.mpc_qp import data as data_mod
+
+    builds = {}
+    results = {}
+    for quantum in (data_mod.T_QUANTUM, None):
+        sc = load_scenario(shipped_path(scenario), ["controller.options.step_budget=0", *overrides])
+        ctrl = make_controller("mpc-qp", sc.config_for("mpc-qp"))
+        data = ctrl.inner.data
+        grid = data.grid
+        in_step = [False]
+        near = []
+
+        def counting(T_h, grid=grid, data=data, in_step=in_step, near=near):
+            if in_step[0]:
+                near.append(any(abs(k - T_h) < 1e-9 for k in data._grid_cache))
+            return grid(T_h)
+
+        data.grid = counting
+        step = ctrl.step
+
+        def stepping(obs, step=step, in_step=in_step):
+            in_step[0] = True
+            try:
+                return step(obs)
+            finally:
+                in_step[0] = False
+
+        ctrl.step = stepping
+        old = data_mod.T_QUANTUM
+        if quantum is None:
+            data_mod.T_QUANTUM = 1e-300  # round(x / q) * q is x to an ulp: no rounding at 1e-9 s
+        try:
+            results[quantum] = simulate(sc, ctrl)
+        finally:
+            data_mod.T_QUANTUM = old
+        builds[quantum] = near
+    assert builds[data_mod.T_QUANTUM] == []
+    assert sum(builds[None]) > 10  # the mismatch this guards against: grids built next to their twin
+    a, b = results[data_mod.T_QUANTUM].metrics, results[None].metrics
+    for k in ("min_gap", "rms_jerk"):
+        assert a[k] == pytest.approx(b[k], abs=1e-6), k
