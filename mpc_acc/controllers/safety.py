@@ -91,21 +91,6 @@ class ShieldConfig(Options):
     jump_tol: float = option(2.0, lo=0.0, hi=1000.0, doc="gap jump over the track's prediction that counts as one [m]")
 
 
-def _quadratic_roots(c2: float, c1: float, c0: float) -> list[float]:
-    """Real roots of ``c2 t^2 + c1 t + c0`` (linear or constant when ``c2`` vanishes)."""
-    if abs(c2) < 1e-15:
-        return [-c0 / c1] if abs(c1) > 1e-15 else []
-    disc = c1 * c1 - 4.0 * c2 * c0
-    if disc < 0.0:
-        return []
-    sq = math.sqrt(disc)
-    q = -0.5 * (c1 + (sq if c1 >= 0.0 else -sq))
-    roots = [q / c2]
-    if q != 0.0:
-        roots.append(c0 / q)
-    return roots
-
-
 def braking_margin(gap: float, v: float, a: float, v_l: float, lim: LimitProfile, D_l: float) -> float:
     """Smallest gap if the leader braked at ``D_l`` from now and the follower braked at its limits.
 
@@ -198,7 +183,7 @@ def _margin_bound(gap: float, v: float, a: float, v_l: float, D: float, J: float
 
 
 def _roots(c2: float, c1: float, c0: float) -> tuple[int, float, float]:
-    """:func:`_quadratic_roots` as ``(count, first, second)``: the same roots in the same order."""
+    """Real roots of ``c2 t^2 + c1 t + c0`` as ``(count, first, second)`` (linear or constant when ``c2`` vanishes)."""
     if abs(c2) < 1e-15:
         if abs(c1) > 1e-15:
             return 1, -c0 / c1, math.nan
@@ -383,7 +368,8 @@ def _peak_displacement(v: float, a: float, jerk: float, dt: float) -> float:
     def x(t: float) -> float:
         return v * t + 0.5 * a * t * t + jerk * t**3 / 6.0
 
-    cand = [0.0, dt, *(r for r in _quadratic_roots(0.5 * jerk, a, v) if 0.0 < r < dt)]
+    n, r0, r1 = _roots(0.5 * jerk, a, v)
+    cand = [0.0, dt, *(r for r in (r0, r1)[:n] if 0.0 < r < dt)]
     return max(x(t) for t in cand)
 
 
