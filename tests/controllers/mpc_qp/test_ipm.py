@@ -174,6 +174,39 @@ def test_iteration_cap_and_deadline_stop_the_method():
     assert r.reason == "deadline" and r.iterations == 0
 
 
+@pytest.mark.parametrize("caps,want", [((100, 3), "deadline"), ((100, 0), "deadline"),
+                                       ((100, 100), "interior point: iteration cap")])
+def test_a_failed_warm_start_that_the_clock_cuts_is_a_deadline_miss(caps, want):
+    # A warm start that stalls is started again cold with the iterations the time left allows.
+    # When the clock cut that cap short (3 of 100) or left no time for it (0), the step ran out
+    # of time: a deadline miss, not the method's failure; with the whole cap (100) a cold start
+    # that hits it is the method's (IPM_CAP; no OSQP backup here, which would take a failure over
+    # but never a deadline miss). The method's answers are stubbed: the path's own rule is under test.
+    from mpc_acc.controllers.mpc_qp.ipm import IpmResult
+
+    ctrl = MpcQpController(_cfg(50, ipm_backup=False))
+    obs = OBSERVATIONS["steady"]
+    assert ctrl.plan(obs).ok  # the warm start of the next step
+    path = ctrl.paths["ipm"]
+    solve, calls = path.ipm.solve, []
+
+    def stub(*args, **kw):
+        r = solve(*args, **kw)
+        warm = args[5] is not None
+        calls.append((warm, kw["max_iter"]))
+        return IpmResult(r.x, r.y, kw["max_iter"], False, "stalled" if warm else "iteration cap", 1.0)
+
+    left = iter(caps)
+    path.ipm.solve = stub
+    path.cap = lambda deadline: next(left)
+    nxt = Observation(ctrl.config.dt, obs.v, obs.a, obs.gap, obs.v_l, obs.a_l)
+    plan = ctrl.plan(nxt)
+    assert not plan.ok and plan.status == want
+    assert calls[0][0] and (len(calls) == 1) == (caps[1] == 0)  # warm first; cold only with time left
+    if caps[1] > 0:
+        assert calls[1] == (False, caps[1])
+
+
 @pytest.mark.parametrize("v0", [0.3, 1.0, 2.0, 4.0])
 @pytest.mark.parametrize("a0", [-0.5, -1.5, -2.5, -4.0])
 @pytest.mark.parametrize("N, t_rem", [(50, 0.0), (5, 49.9)])

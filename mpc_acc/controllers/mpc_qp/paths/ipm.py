@@ -169,6 +169,9 @@ class IpmPath:
             r = self.ipm.solve(*args, warm, max_iter=min(cap, WARM_CAP) if warm is not None else cap,
                                deadline=deadline, polish=polish, stall=WARM_ITER if warm is not None else 0,
                                centre=self._centre)
+        # Whether the clock, not the method, ended the step's last solve: its cap cut short by
+        # the time left, or no time left for the cold start after a failed warm one.
+        clock = cap < self._max_iter
         if r.reason in ("stalled", "numerical", "iteration cap") and warm is not None:
             # A warm start that stalls (one stress case of 2000: 200 iterations without
             # converging, 17 cold): start again cold, with the whole iteration cap that the
@@ -179,9 +182,12 @@ class IpmPath:
                 used = r.iterations
                 r = self.ipm.solve(*args, None, max_iter=left, deadline=deadline, polish=polish)
                 r = IpmResult(r.x, r.y, used + r.iterations, r.converged, r.reason, r.residual)
+                clock = left < self._max_iter
+            else:
+                r = IpmResult(r.x, r.y, r.iterations, False, "deadline", r.residual)
         self.iterations += r.iterations
         if not r.converged:
-            status = SolveStatus.DEADLINE if (r.reason == "iteration cap" and cap < self._max_iter) else \
+            status = SolveStatus.DEADLINE if (r.reason == "iteration cap" and clock) else \
                 _STATUS.get(r.reason, SolveStatus.IPM_NUMERICAL)
             if self._backup is not None and status is not SolveStatus.DEADLINE and time.perf_counter() < deadline:
                 self.handed_over += 1
