@@ -30,8 +30,8 @@ The discrete loop realises the ramp with whole steps of jerk ``-J`` and one
 partial step, which loses at most ``J dt^3 / 6`` per ramp against the
 continuous ramp; ``s_min`` absorbs it (the margin test adds ``J dt^3``).
 
-The exact certificate is a minimum over a handful of candidate times (10-20
-microseconds of Python, well under one compiled). Most steps are far from the
+The exact certificate is a minimum over a handful of candidate times (~7
+microseconds of Python, ~0.4 compiled). Most steps are far from the
 boundary, so the shield first tries :func:`braking_margin_bound`, a closed-form
 lower bound of it (proved in docs/safety.md); only when the bound does not
 already reach ``s_min`` is the exact minimum computed. Every accept/refuse
