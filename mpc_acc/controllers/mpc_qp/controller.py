@@ -454,6 +454,7 @@ class MpcQpController(Controller):
         self.reset_state()
         self._leader.reset(obs)
         self._memory.predicted = None  # (a prediction of the last run's)
+        self._memory.ahead_at = math.nan
         self.failures = 0
         self.fallbacks = 0
         self.deadline_misses = 0
@@ -574,6 +575,8 @@ class MpcQpController(Controller):
         try:
             sol = self._solve(t1, v1, a1, gap, v_l, a_l, leader, t_rem, v_set, prev).solution
             ok = sol.ok
+            if ok:
+                self._memory.ahead_at = t1  # (not before: the step's own search is capped after it)
             soft = self.paths.get("banded_soft")
             if ok and sol.status is _IPM and isinstance(soft, BandedSoftPath):
                 # The interior point's answer is the optimum to its tolerance; the exact solve of

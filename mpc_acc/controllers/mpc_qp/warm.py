@@ -67,6 +67,10 @@ class SolutionMemory:
     predicted : tuple or None
         ``(t, gap, a_l)`` of the next observation as the preparation predicted it
         (None: no prediction, or no leader in it).
+    ahead_at : float
+        The time of the last step whose QP the preparation solved ahead, from its
+        predicted observation (NaN: none yet). Set once that solve has answered: while
+        it runs, it holds the step before.
     miss_gap, miss_accel : float
         A step whose observed gap or leader acceleration differs from the predicted
         ones by more than these (``miss_gap``, ``miss_accel``) is left to the interior
@@ -74,8 +78,8 @@ class SolutionMemory:
         changes the active set beyond what the banded paths' guesses and updates reach.
     """
 
-    __slots__ = ("_lazy", "_y", "_z", "active", "empty", "hard_at", "layout", "miss_accel", "miss_gap", "predicted",
-                 "soft_active", "stable", "t0", "uniform")
+    __slots__ = ("_lazy", "_y", "_z", "active", "ahead_at", "empty", "hard_at", "layout", "miss_accel", "miss_gap",
+                 "predicted", "soft_active", "stable", "t0", "uniform")
 
     def __init__(self, layout: QpLayout, miss_gap: float = math.inf, miss_accel: float = math.inf) -> None:
         self.layout = layout
@@ -89,6 +93,7 @@ class SolutionMemory:
         self.stable: tuple[float, FloatArray] | None = None
         self.hard_at = math.nan
         self.predicted: tuple[float, float, float] | None = None
+        self.ahead_at = math.nan
         self.miss_gap = miss_gap
         self.miss_accel = miss_accel
         nb = layout.bound_rows.size
@@ -126,6 +131,10 @@ class SolutionMemory:
         if pred is None or not step.leader or not abs(step.t0 - pred[0]) < 1e-6 * step.dt:
             return False
         return abs(step.gap0 - pred[1]) > self.miss_gap or abs(step.a_l - pred[2]) > self.miss_accel
+
+    def solved_ahead(self, step: StepData) -> bool:
+        """Whether the preparation solved a QP for ``step``'s time ahead (see :attr:`ahead_at`)."""
+        return abs(step.t0 - self.ahead_at) < 1e-6 * step.dt
 
     def prepared_hard(self, step: StepData) -> bool:
         """Whether ``step`` is the prepared step whose QP no exact solve answered (see :attr:`hard_at`)."""

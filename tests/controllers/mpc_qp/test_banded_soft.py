@@ -225,11 +225,8 @@ def _optimal_set(ctrl):
     return y < 0.0, y > 0.0
 
 
-def test_refuses_when_the_guess_is_wrong_and_the_updates_run_out():
-    # The optimal set without its most binding soft row: the candidate violates it. Without
-    # updates the path must refuse (and forget the guess); with enough it reaches the
-    # optimum, the controller's plan.
-    ctrl = _live_soft_step()
+def _without_most_binding_soft_row(ctrl):
+    """The optimal set of the controller's last (soft-path) answer without its most binding soft row."""
     lower, upper = _optimal_set(ctrl)
     soft_idx = np.flatnonzero(np.isin(ctrl.paths["banded_soft"].layout.cand_rows,
                                       np.arange(ctrl.layout.kind_rows(RowKind.SOFT).start,
@@ -240,6 +237,15 @@ def test_refuses_when_the_guess_is_wrong_and_the_updates_run_out():
     drop = on[np.argmax(np.abs(y[on]))]  # the soft row that binds most
     lo, up = lower.copy(), upper.copy()
     lo[drop] = up[drop] = False
+    return lo, up
+
+
+def test_refuses_when_the_guess_is_wrong_and_the_updates_run_out():
+    # The optimal set without its most binding soft row: the candidate violates it. Without
+    # updates the path must refuse (and forget the guess); with enough it reaches the
+    # optimum, the controller's plan.
+    ctrl = _live_soft_step()
+    lo, up = _without_most_binding_soft_row(ctrl)
     path, mem = _fresh_path(ctrl, 0, (lo, up))
     assert path.try_solve(ctrl.data) is None
     assert path.hits == 0 and path.factorisations == 1 and mem.soft_active is None and mem.primal is None
@@ -250,6 +256,26 @@ def test_refuses_when_the_guess_is_wrong_and_the_updates_run_out():
     assert sol is not None and sol.status == SOFT and path.factorisations == 3
     np.testing.assert_allclose(sol.z[ctrl.layout.iu:ctrl.layout.isg], ctrl.last_plan.jerk, atol=1e-9)
     assert mem.soft_active is not None
+
+
+def test_a_step_solved_ahead_searches_at_most_step_tries_candidates():
+    # The wrong guess above, which takes 3 candidates (two updates): on a step whose QP the
+    # preparation solved ahead, the step's own search stops at STEP_TRIES (2) and leaves the
+    # step to the next path; on a step nothing solved ahead (the preparation's own search: the
+    # last one solved ahead is the step before) it keeps the whole budget and reaches the optimum.
+    assert banded_soft.STEP_TRIES == 2
+    ctrl = _live_soft_step()
+    guess = _without_most_binding_soft_row(ctrl)
+    step = ctrl.data
+    for ahead_at, answers in ((step.t0, False), (step.t0 - step.dt, True), (math.nan, True)):
+        path, mem = _fresh_path(ctrl, 6, guess)
+        mem.ahead_at = ahead_at
+        sol = path.try_solve(step)
+        if answers:
+            assert sol is not None and sol.status == SOFT and path.factorisations == 3, ahead_at
+            np.testing.assert_allclose(sol.z[ctrl.layout.iu:ctrl.layout.isg], ctrl.last_plan.jerk, atol=1e-9)
+        else:
+            assert sol is None and path.factorisations == banded_soft.STEP_TRIES and mem.soft_active is None
 
 
 def test_a_wrong_signed_multiplier_is_refused(monkeypatch):

@@ -86,6 +86,18 @@ POLISH_TRIES = 2
 MIN_TRIES = 2
 """Candidates this path tries at least, whatever the banded path used of the budget."""
 
+STEP_TRIES = 2
+"""Candidates this path tries at most on a step whose command waits for it, when the preparation
+solved that step's predicted QP ahead (``SolutionMemory.solved_ahead``; the preparation's own
+search keeps the whole budget). That search started from the prepared active set, and each candidate costs a
+band LU of the whole soft system (~90 us at N = 50): a search that needs more rarely ends in an
+answer, so the interior point, whose cost is bounded, takes the step over sooner. Measured on
+us06 at dt = 0.1 and 0.05 (the steps' own searches, before this cap): 359 answers, 352 of them at
+the first candidate, 2 at the second, 5 after 3-6; 16 searches gave up, 12 of them after 6-7
+candidates (440-540 us), the interior point then adding 300-600 us. Without a preparation
+(``prepare = false``) the step's search is the only one and keeps the whole budget: there, on
+us06's first 150 s, a cap of 2 turned 69 of 105 answers into interior-point and banded steps."""
+
 REGULARISATION = 1e-12
 """``-eps`` on the diagonal of the active rows' multipliers: the guess read off a dual may
 hold rows that are linearly dependent (behind a braking leader the acceleration bound is
@@ -368,6 +380,8 @@ class BandedSoftPath:
             self._memory.soft_active = None
             return None
         guesses, budget = guess
+        if budget > STEP_TRIES and self._memory.solved_ahead(step):
+            budget = STEP_TRIES
         return self._search(step, guesses, budget, t0, count=True)
 
     def polish(self, step: StepData, y: FloatArray, budget: int = POLISH_TRIES) -> Solution | None:
