@@ -105,14 +105,35 @@ def _swap_rows(ab: Any, j: int, jp: int, c0: int, c1: int, kv: int, ld: int) -> 
 
 
 def _eliminate(ab: Any, j: int, km: int, c0: int, c1: int, kv: int, ld: int) -> None:
-    # Step j's elimination in columns c0..c1 with the km multipliers of column j.
-    col = j * ld
+    # Step j's elimination in columns c0..c1 with the km multipliers of column j. For the full
+    # lower bandwidths of mpc-qp's systems (6: the soft and interior-point systems, 7: the banded
+    # one) the multipliers are held in locals and each column's update written out: the same
+    # operations on the same values (column j's entries are not among those updated), compiled
+    # ~1.5x faster than the loop (a band LU of the soft system at N = 50: 73 -> 47 us).
+    col = kv + j * ld
+    if km == 6 or km == 7:
+        m1, m2, m3 = ab[col + 1], ab[col + 2], ab[col + 3]
+        m4, m5, m6 = ab[col + 4], ab[col + 5], ab[col + 6]
+        m7 = ab[col + 7] if km == 7 else 0.0
+        for c in range(c0, c1 + 1):
+            base = kv + j - c + c * ld
+            f = ab[base]
+            if f != 0.0:
+                ab[base + 1] -= m1 * f
+                ab[base + 2] -= m2 * f
+                ab[base + 3] -= m3 * f
+                ab[base + 4] -= m4 * f
+                ab[base + 5] -= m5 * f
+                ab[base + 6] -= m6 * f
+                if km == 7:
+                    ab[base + 7] -= m7 * f
+        return
     for c in range(c0, c1 + 1):
         f = ab[kv + j - c + c * ld]
         if f != 0.0:
             base = kv + j - c + c * ld
             for i in range(1, km + 1):
-                ab[base + i] -= ab[kv + i + col] * f
+                ab[base + i] -= ab[i + col] * f
 
 
 def _band_lu_steps(ab: Any, M: int, kl: int, ku: int, ld: int, piv: Any, j0: int, ju: int) -> bool:
@@ -143,6 +164,9 @@ def _band_lu_steps(ab: Any, M: int, kl: int, ku: int, ld: int, piv: Any, j0: int
 
 
 def _band_solve(ab: Any, M: int, kl: int, ku: int, ld: int, piv: Any, b: Any) -> None:
+    # The two triangular solves of _band_lu's factors. The loops over the full bandwidths of
+    # mpc-qp's systems (kl = 6 or 7, kv = 12 or 14) run with constant trip counts, which the
+    # compiler unrolls: the same operations in the same order (16.5 -> 12 us at M = 556).
     kv = kl + ku
     for j in range(M - 1):
         p = piv[j]
@@ -153,15 +177,31 @@ def _band_solve(ab: Any, M: int, kl: int, ku: int, ld: int, piv: Any, b: Any) ->
         bj = b[j]
         if bj != 0.0:
             km = min(kl, M - 1 - j)
-            for i in range(1, km + 1):
-                b[j + i] -= ab[kv + i + j * ld] * bj
+            c = kv + j * ld
+            if km == 6:
+                for i in range(1, 7):
+                    b[j + i] -= ab[c + i] * bj
+            elif km == 7:
+                for i in range(1, 8):
+                    b[j + i] -= ab[c + i] * bj
+            else:
+                for i in range(1, km + 1):
+                    b[j + i] -= ab[c + i] * bj
     for j in range(M - 1, -1, -1):
-        b[j] /= ab[kv + j * ld]
+        c = kv + j * ld
+        b[j] /= ab[c]
         bj = b[j]
         if bj != 0.0:
             top = min(j, kv)
-            for i in range(1, top + 1):
-                b[j - i] -= ab[kv - i + j * ld] * bj
+            if top == 12:
+                for i in range(1, 13):
+                    b[j - i] -= ab[c - i] * bj
+            elif top == 14:
+                for i in range(1, 15):
+                    b[j - i] -= ab[c - i] * bj
+            else:
+                for i in range(1, top + 1):
+                    b[j - i] -= ab[c - i] * bj
 
 
 def _ric_factor(N: int, Hx: Any, Hu: Any, F: Any, G: Any, P: Any, Kv: Any, FtPG: Any, rt: Any) -> bool:

@@ -42,7 +42,7 @@ def _dense(ab, M, kl, ku):
     return K
 
 
-@pytest.mark.parametrize("M, kl, ku", [(1, 0, 0), (7, 2, 3), (60, 6, 6), (456, 6, 6)])
+@pytest.mark.parametrize("M, kl, ku", [(1, 0, 0), (7, 2, 3), (60, 6, 6), (456, 6, 6), (506, 7, 7), (40, 7, 3)])
 @pytest.mark.parametrize("diag", [5.0, 1e-3, 0.0])
 def test_band_lu_solves_as_lapack_and_dense(M, kl, ku, diag):
     rng = np.random.default_rng(M + kl)
@@ -63,6 +63,59 @@ def test_band_lu_solves_as_lapack_and_dense(M, kl, ku, diag):
     assert np.array_equal(piv, lpiv)  # the same pivots: the same algorithm
     assert np.allclose(x, ref, rtol=1e-10, atol=1e-12)
     assert np.allclose(K @ x, b, atol=1e-8 * (1.0 + np.abs(K).max() * np.abs(x).max()))
+
+
+def _plain_lu_solve(flat, M, kl, ku, ld, b):
+    """dgbtf2 and its two solves as plain loops over the band (the kernels' code before their
+    written-out bandwidths), in Python: pivots, factors and solution."""
+    ab, b, piv, kv, ju = flat.copy(), b.copy(), np.zeros(M, dtype=np.int64), kl + ku, 0
+    for j in range(M):
+        km, col = min(kl, M - 1 - j), j * ld
+        jp = int(np.argmax(np.abs(ab[kv + col:kv + col + km + 1])))  # the first of equal maxima, as the loop
+        piv[j] = j + jp
+        if ab[kv + jp + col] == 0.0:
+            return None
+        ju = max(ju, min(j + ku + jp, M - 1))
+        for c in range(j, ju + 1):
+            p, q = kv + j - c + c * ld, kv + j + jp - c + c * ld
+            ab[p], ab[q] = ab[q], ab[p]
+        inv = 1.0 / ab[kv + col]
+        for i in range(1, km + 1):
+            ab[kv + i + col] *= inv
+        for c in range(j + 1, ju + 1):
+            f = ab[kv + j - c + c * ld]
+            if f != 0.0:
+                for i in range(1, km + 1):
+                    ab[kv + j - c + c * ld + i] -= ab[kv + i + col] * f
+    for j in range(M - 1):
+        b[j], b[piv[j]] = b[piv[j]], b[j]
+        for i in range(1, min(kl, M - 1 - j) + 1):
+            if b[j] != 0.0:
+                b[j + i] -= ab[kv + i + j * ld] * b[j]
+    for j in range(M - 1, -1, -1):
+        b[j] /= ab[kv + j * ld]
+        if b[j] != 0.0:
+            for i in range(1, min(j, kv) + 1):
+                b[j - i] -= ab[kv - i + j * ld] * b[j]
+    return piv, ab, b
+
+
+@pytest.mark.parametrize("M, kl, ku", [(60, 6, 6), (556, 6, 6), (506, 7, 7), (40, 7, 3), (30, 2, 5)])
+def test_band_lu_is_the_plain_loop_bit_for_bit(M, kl, ku):
+    # The compiled LU and solves write the loops over mpc-qp's bandwidths (kl = 6 and 7) out:
+    # the same operations on the same values, so the same pivots, factors and solution bit for bit.
+    rng = np.random.default_rng(M * 10 + kl)
+    ab = _band(M, kl, ku, rng, 1e-3)
+    b = rng.standard_normal(M)
+    ld = ab.shape[0]
+    flat = ab.reshape(-1, order="F").copy()
+    ref = _plain_lu_solve(flat, M, kl, ku, ld, b)
+    assert ref is not None
+    piv = np.empty(M, dtype=np.int64)
+    assert kernels.kernels().band_lu(flat, M, kl, ku, ld, piv)
+    x = b.copy()
+    kernels.kernels().band_solve(flat, M, kl, ku, ld, piv, x)
+    assert np.array_equal(piv, ref[0]) and np.array_equal(flat, ref[1]) and np.array_equal(x, ref[2])
 
 
 def _row_entries(flat, M, kl, ku, r):
