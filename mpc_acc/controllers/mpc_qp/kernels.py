@@ -166,7 +166,7 @@ def _band_lu_steps(ab: Any, M: int, kl: int, ku: int, ld: int, piv: Any, j0: int
 def _band_solve(ab: Any, M: int, kl: int, ku: int, ld: int, piv: Any, b: Any) -> None:
     # The two triangular solves of _band_lu's factors. The loops over the full bandwidths of
     # mpc-qp's systems (kl = 6 or 7, kv = 12 or 14) run with constant trip counts, which the
-    # compiler unrolls: the same operations in the same order (16.5 -> 12 us at M = 556).
+    # compiler unrolls: the same operations in the same order (16.5 -> ~15 us at M = 556).
     kv = kl + ku
     for j in range(M - 1):
         p = piv[j]

@@ -37,6 +37,11 @@ ActiveSet = tuple[BoolArray, BoolArray]
 """Active lower and upper bounds of the bound rows (``QpLayout.bound_rows`` order)."""
 
 
+def _at(step: StepData, t: float) -> bool:
+    """Whether ``t`` is ``step``'s time (within 1e-6 of its dt; False for NaN)."""
+    return abs(step.t0 - t) < 1e-6 * step.dt
+
+
 class SolutionMemory:
     """What the last solved step leaves for the next one.
 
@@ -128,17 +133,17 @@ class SolutionMemory:
         if self.prepared_hard(step):
             return True
         pred = self.predicted
-        if pred is None or not step.leader or not abs(step.t0 - pred[0]) < 1e-6 * step.dt:
+        if pred is None or not step.leader or not _at(step, pred[0]):
             return False
         return abs(step.gap0 - pred[1]) > self.miss_gap or abs(step.a_l - pred[2]) > self.miss_accel
 
     def solved_ahead(self, step: StepData) -> bool:
         """Whether the preparation solved a QP for ``step``'s time ahead (see :attr:`ahead_at`)."""
-        return abs(step.t0 - self.ahead_at) < 1e-6 * step.dt
+        return _at(step, self.ahead_at)
 
     def prepared_hard(self, step: StepData) -> bool:
         """Whether ``step`` is the prepared step whose QP no exact solve answered (see :attr:`hard_at`)."""
-        return abs(step.t0 - self.hard_at) < 1e-6 * step.dt
+        return _at(step, self.hard_at)
 
     def record(self, z: FloatArray, y: FloatArray | None, t0: float, uniform: bool) -> None:
         """Keep a step's primal and dual (``y = None`` keeps the previous dual: no dual known)."""
