@@ -23,8 +23,9 @@ KKT conditions of the convex QP, i.e. it is its solution (the active rows held
 to ``eps |y|``, see :data:`REGULARISATION`). Otherwise primal-dual active-set
 updates follow (violated rows enter, wrong-signed ones leave) within the budget
 the banded path left of ``1 + banded_iter`` candidates, one factorisation each
-at most (at least :data:`MIN_TRIES`); a conflicting set (:data:`CONFLICT`) ends
-the step at once.
+at most (at least :data:`MIN_TRIES`; at most :data:`STEP_TRIES` on a step whose QP
+the preparation solved ahead); a conflicting set (:data:`CONFLICT`) ends the step
+at once.
 
 With numba the whole search runs in one compiled call
 (:func:`~mpc_acc.controllers.mpc_qp.kernels.soft_search`, the same steps with
