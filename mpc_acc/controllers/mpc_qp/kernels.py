@@ -809,20 +809,20 @@ def _soft_search(M: int, kl: int, ku: int, ld: int, base: Any, cons_flat: Any, c
                  eq_pos: Any, eq_rows: Any, q: Any, q_fix: Any, A_ptr: Any, A_idx: Any, A_val: Any, cand: Any,
                  lb: Any, ub: Any, lb_c: Any, ub_c: Any, soft_idx: Any, slack_of_soft: Any, guesses: Any,
                  budget: int, reg: float, conflict: float, row_tol: float, dual_tol: float,
-                 lower: Any, upper: Any, x: Any, lam: Any, sol: Any, minrow: Any, acc_pos: Any,
-                 jerk_pos: Any) -> Any:
+                 lower: Any, upper: Any, x: Any, lam: Any, sol: Any, ab: Any, piv: Any, fset: Any,
+                 reuse: bool, minrow: Any, acc_pos: Any, jerk_pos: Any) -> Any:
     # The soft banded path's search (BandedSoftPath._search): the guesses in order, then
     # primal-dual updates, within ``budget`` candidates, each one factorisation of the
-    # regularised system of its active set. Returns (code, factorisations): 0 accepted (lower,
-    # upper, x, lam, sol hold it), 2 given up. minrow: the first row of the system each
-    # candidate row's entries reach (a set's LU starts again from the first row that changed
-    # since the last one, _band_lu_from).
+    # regularised system of its active set. Returns (code, factorisations, valid): code 0
+    # accepted (lower, upper, x, lam, sol hold it), 2 given up; valid: ab and piv hold the LU
+    # of the set in fset. With ``reuse`` they hold it on this base already (the last call's).
+    # minrow: the first row of the system each candidate row's entries reach (a set's LU starts
+    # again from the first row that changed since the last one factorised, _band_lu_from; not
+    # at all for that same set).
     n = x.size
     m = lb.size
     nc = cand.size
     ng = guesses.shape[0]
-    ab = np.empty(base.size)
-    piv = np.empty(M, dtype=np.int64)
     ax = np.empty(m)
     below = np.empty(m)
     above = np.empty(m)
@@ -832,8 +832,7 @@ def _soft_search(M: int, kl: int, ku: int, ld: int, base: Any, cons_flat: Any, c
     gi = 1
     _guess(guesses, 0, lower, upper)
     made = 0
-    have = False  # whether ab holds the LU of the set in fset
-    fset = np.zeros(nc, dtype=np.bool_)
+    have = reuse  # whether ab holds the LU of the set in fset
     for _ in range(budget):
         j0 = _restart_at(lower, upper, fset, minrow, M, kl, have)
         if j0 < M:
@@ -920,14 +919,14 @@ def _soft_search(M: int, kl: int, ku: int, ld: int, base: Any, cons_flat: Any, c
         ok = _rows(A_ptr, A_idx, A_val, x, lb, ub, ax, below, above, row_tol)
         any_wrong = _wrong_signs(lam, lower, upper, dual_tol, wrong)
         if ok and not any_wrong:
-            return 0, made
+            return 0, made, have
         if gi < ng:
             _guess(guesses, gi, lower, upper)
             gi += 1
             continue
         if not _update(lower, upper, wrong, cand, below, above, row_tol, acc_pos, jerk_pos):
             break
-    return 2, made
+    return 2, made, have
 
 
 _KERNELS: SimpleNamespace | None = None
@@ -1150,12 +1149,13 @@ def candidates(*args: Any) -> tuple[int, int, bool]:
     return int(code), int(tried), bool(valid)
 
 
-def soft_search(*args: Any) -> tuple[int, int]:
+def soft_search(*args: Any) -> tuple[int, int, bool]:
     """Run the soft banded path's compiled search (its output arrays are filled in place).
 
-    Returns ``(code, factorisations)``: code 0 a candidate was accepted, 2 given up; the
-    arguments are those of the private ``_soft_search``, assembled by
+    Returns ``(code, factorisations, valid)``: code 0 a candidate was accepted, 2 given
+    up; valid: the LU buffers hold the factors of the set in ``fset``. The arguments are
+    those of the private ``_soft_search``, assembled by
     :class:`~mpc_acc.controllers.mpc_qp.paths.banded_soft.BandedSoftPath`.
     """
-    code, made = kernels().soft_search(*args)
-    return int(code), int(made)
+    code, made, valid = kernels().soft_search(*args)
+    return int(code), int(made), bool(valid)

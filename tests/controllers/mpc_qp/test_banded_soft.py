@@ -278,6 +278,39 @@ def test_a_step_solved_ahead_searches_at_most_step_tries_candidates():
             assert sol is None and path.factorisations == banded_soft.STEP_TRIES and mem.soft_active is None
 
 
+def test_a_search_on_the_same_system_starts_from_the_factors_it_left():
+    # The compiled search keeps the LU of the set it ended on. A search on the same base (grid,
+    # P) from that set factorises nothing; from another set it starts again from the first row
+    # the set changes. Either way the answer is bit for bit that of a fresh path, which
+    # factorises from scratch; once the base is rebuilt the factors are not used.
+    ctrl = _live_soft_step()
+    step = ctrl.data
+    best, wrong = _optimal_set(ctrl), _without_most_binding_soft_row(ctrl)
+
+    def fresh(guess):
+        path, mem = _fresh_path(ctrl, 2, guess)
+        sol = path.try_solve(step)
+        assert sol is not None and sol.status == SOFT
+        return sol.z.tobytes(), mem.dual.tobytes(), path.factorisations
+
+    path, mem = _fresh_path(ctrl, 2, wrong)
+    assert path.compiled
+    assert path.try_solve(step) is not None and path.factorisations == 3
+    for guess, made in ((best, 0), (wrong, 3), (best, 0)):
+        mem.soft_active = guess
+        before = path.factorisations
+        sol = path.try_solve(step)
+        assert sol is not None and sol.status == SOFT
+        z, y, fresh_made = fresh(guess)
+        assert (sol.z.tobytes(), mem.dual.tobytes()) == (z, y)
+        assert path.factorisations - before == made and fresh_made == (1 if guess is best else 3)
+    path._base_last = None  # a new base (as for another grid or P): the buffers are not its factors
+    mem.soft_active = best
+    before = path.factorisations
+    sol = path.try_solve(step)
+    assert sol is not None and sol.z.tobytes() == fresh(best)[0] and path.factorisations - before == 1
+
+
 def test_a_wrong_signed_multiplier_is_refused(monkeypatch):
     # The optimal active set plus one more row held at its bound, among those whose
     # candidate meets every row of the QP: only the multiplier signs tell it is not the

@@ -207,6 +207,12 @@ class BandedSoftPath:
         self._stat_flat = lay.flat[lay.stat_ent]
         self._base_last: _Base | None = None
         self._base_f: FloatArray = np.zeros(0)
+        # The compiled search's LU buffers, the set whose factors they hold and the base they are
+        # of: a search on that same base starts from them (no LU at all for that same set).
+        self._k_ab: FloatArray = np.zeros(0)
+        self._k_piv = np.empty(lay.M, dtype=np.int64)
+        self._k_fset = np.zeros(self._nc, dtype=bool)
+        self._k_base: _Base | None = None
         # The flat positions in the compiled kernel's column-major band storage.
         self._cons_flat_f = lay.col_major(self._cons_flat)
         self._mdiag_flat_f = lay.col_major(self._mdiag_flat)
@@ -412,13 +418,18 @@ class BandedSoftPath:
         lower, upper = np.empty(nc, dtype=bool), np.empty(nc, dtype=bool)
         x, lam, sol = np.empty(self._n), np.empty(nc), np.empty(lay.M)
         A = step.A
-        code, made = kernels.soft_search(
+        if self._k_ab.size != self._base_f.size:
+            self._k_ab = np.empty(self._base_f.size)
+        reuse = self._k_base is base
+        code, made, valid = kernels.soft_search(
             lay.M, lay.kl, lay.ku, lay.shape[0], self._base_f, self._cons_flat_f, self._cons_mult, base.cons_vals,
             self._mdiag_flat_f, self._stat_flat_f, lay.stat_fix, base.stat_scale, base.stat_vals, lay.stat_col,
             self._fix_diag_f, base.coef, lay.mult_idx, lay.fix_idx, lay.bound_pos, lay.fix_pos, lay.var_pos,
             lay.eq_pos, lay.eq_rows, q, q[lay.fix_var], A.indptr, A.indices, A.data, cand, lb, ub, lb[cand],
             ub[cand], self._soft_idx, self._slack_of_soft, gs, budget, REGULARISATION, CONFLICT, ROW_TOL,
-            DUAL_TOL, lower, upper, x, lam, sol, self._minrow, *self._chain)
+            DUAL_TOL, lower, upper, x, lam, sol, self._k_ab, self._k_piv, self._k_fset, reuse, self._minrow,
+            *self._chain)
+        self._k_base = base if valid else None
         self.factorisations += made
         return code, lower, upper, x, lam, sol
 
