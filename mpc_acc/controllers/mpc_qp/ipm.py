@@ -137,14 +137,19 @@ class IpmResult:
 
 
 class _Csr:
-    """CSR arrays of a constant-structure matrix and its product kernel."""
+    """CSR arrays of a constant-structure matrix and its product kernel.
 
-    __slots__ = ("data", "indices", "indptr", "shape")
+    ``rows`` holds the row of each entry (in CSR order): the compiled kernels' product
+    (``kernels._coo_mul``) reads the entries with it, not with ``indptr``.
+    """
+
+    __slots__ = ("data", "indices", "indptr", "rows", "shape")
 
     def __init__(self, mat: sp.csr_matrix) -> None:
         mat = sp.csr_matrix(mat)
         mat.sort_indices()
         self.indptr, self.indices = mat.indptr, mat.indices
+        self.rows = np.repeat(np.arange(mat.shape[0], dtype=mat.indices.dtype), np.diff(mat.indptr))
         self.data = np.asarray(mat.data, dtype=float)
         self.shape = mat.shape
 
@@ -537,8 +542,8 @@ class BandedIpm:
             def run(ric: bool, cap: int) -> tuple[int, str, float, FloatArray, FloatArray]:
                 return kernels.solve_qp_kernel(
                     self.M, kl, ku, self.shape[0], self._unused if ric else self._band_base(Ax).reshape(-1, order="F"),
-                    self._flat_h, Hp, G.indptr, G.indices, G.data, S.indptr, S.indices, S.data, St.indptr,
-                    St.indices, St.data, Pf.indptr, Pf.indices, Pv, E.indptr, E.indices, self._E_src, Et.indptr,
+                    self._flat_h, Hp, G.rows, G.indices, G.data, S.rows, S.indices, S.data, St.rows,
+                    St.indices, St.data, Pf.rows, Pf.indices, Pv, E.rows, E.indices, self._E_src, Et.rows,
                     Et.indices, self._Et_src, Ax, q, lb, ub, eq, sd.lower, sd.upper, sd.row, sd.sign, var_pos,
                     eq_pos, xw, yw, is_warm, floor, centre, cap, stall, EPS_RES, EPS_MU, STALL_MU, STEP_TO_BOUNDARY,
                     ric, rm.N, rm.slot, rm.hs0, rm.vx, rm.vu, rm.F_src, rm.G_src)

@@ -59,12 +59,15 @@ AVAILABLE = importlib.util.find_spec("numba") is not None
 its cache, only when a compiled solve first runs: other commands do not pay for it)."""
 
 
-def _csr_mul(indptr: Any, indices: Any, data: Any, v: Any, out: Any) -> None:
-    for i in range(out.size):
-        acc = 0.0
-        for e in range(indptr[i], indptr[i + 1]):
-            acc += data[e] * v[indices[e]]
-        out[i] = acc
+def _coo_mul(rows: Any, indices: Any, data: Any, v: Any, out: Any) -> None:
+    # M v for a CSR matrix, its entries visited in their CSR order with each one's row (rows =
+    # the row of every entry): the same sums in the same order as the row-by-row loop
+    # (0.0 + the row's first product + ...), without its inner loop of 0-3 entries per row,
+    # whose exit branch the processor mispredicts (measured: G W with 700 rows and 1000
+    # entries 4.5 -> 2.6 us, S x 2.8 -> 1.6 us).
+    out[:] = 0.0
+    for e in range(data.size):
+        out[rows[e]] += data[e] * v[indices[e]]
 
 
 def _band_lu(ab: Any, M: int, kl: int, ku: int, ld: int, piv: Any) -> bool:
@@ -351,27 +354,27 @@ def _residuals(P: Any, E: Any, Et: Any, S: Any, St: Any, q: Any, b: Any, h: Any,
                t: Any, rd: Any, re: Any, ri: Any, work: Any) -> float:
     # The stationarity, equality and inequality residuals into rd, re, ri; returns the
     # stationarity's scale, 1 + its largest term (as BandedIpm.solve). P, E, Et, S, St are
-    # (indptr, indices, data) of the CSR matrices; work holds three scratch vectors of size n.
+    # (rows, indices, data) of the CSR matrices (_coo_mul); work holds three scratch vectors of size n.
     tp, te, tzv = work
-    _csr_mul(P[0], P[1], P[2], x, tp)
-    _csr_mul(Et[0], Et[1], Et[2], y, te)
-    _csr_mul(St[0], St[1], St[2], z, tzv)
+    _coo_mul(P[0], P[1], P[2], x, tp)
+    _coo_mul(Et[0], Et[1], Et[2], y, te)
+    _coo_mul(St[0], St[1], St[2], z, tzv)
     scale = max(_max_abs(tp), _max_abs(te), _max_abs(tzv), _max_abs(q))
     for i in range(rd.size):
         rd[i] = tp[i] + q[i] + te[i] - tzv[i]
-    _csr_mul(E[0], E[1], E[2], x, re)
+    _coo_mul(E[0], E[1], E[2], x, re)
     for i in range(re.size):
         re[i] -= b[i]
-    _csr_mul(S[0], S[1], S[2], x, ri)
+    _coo_mul(S[0], S[1], S[2], x, ri)
     for i in range(ri.size):
         ri[i] -= h[i] + t[i]
     return 1.0 + scale
 
 
 def _solve(M: int, kl: int, ku: int, ld: int, ab0: Any, flat_h: Any, Hp: Any,
-           G_ptr: Any, G_idx: Any, G_val: Any, S_ptr: Any, S_idx: Any, S_val: Any,
-           St_ptr: Any, St_idx: Any, St_val: Any, P_ptr: Any, P_idx: Any, P_val: Any,
-           E_ptr: Any, E_idx: Any, E_val: Any, Et_ptr: Any, Et_idx: Any, Et_val: Any,
+           G_row: Any, G_idx: Any, G_val: Any, S_row: Any, S_idx: Any, S_val: Any,
+           St_row: Any, St_idx: Any, St_val: Any, P_row: Any, P_idx: Any, P_val: Any,
+           E_row: Any, E_idx: Any, E_val: Any, Et_row: Any, Et_idx: Any, Et_val: Any,
            q: Any, b: Any, h: Any, var_pos: Any, eq_pos: Any, x: Any, y: Any, z0: Any,
            floor: float, centre: bool, max_iter: int, stall: int, eps_res: float, eps_mu: float, stall_mu: float,
            step_frac: float, ric: bool, N: int, slot: Any, hs0: Any, vx: Any, vu: Any, Fd: Any, Gd: Any) -> Any:
@@ -387,7 +390,7 @@ def _solve(M: int, kl: int, ku: int, ld: int, ab0: Any, flat_h: Any, Hp: Any,
     dz = dtz[ns:]
     z[:] = z0
     Sx = np.empty(ns)
-    _csr_mul(S_ptr, S_idx, S_val, x, Sx)
+    _coo_mul(S_row, S_idx, S_val, x, Sx)
     for i in range(ns):
         t[i] = max(Sx[i] - h[i], floor)
     if centre and ns > 0:
@@ -402,8 +405,8 @@ def _solve(M: int, kl: int, ku: int, ld: int, ab0: Any, flat_h: Any, Hp: Any,
     re = np.empty(meq)
     ri = np.empty(ns)
     work = (np.empty(n), np.empty(n), np.empty(n))
-    mats = ((P_ptr, P_idx, P_val), (E_ptr, E_idx, E_val), (Et_ptr, Et_idx, Et_val), (S_ptr, S_idx, S_val),
-            (St_ptr, St_idx, St_val))
+    mats = ((P_row, P_idx, P_val), (E_row, E_idx, E_val), (Et_row, Et_idx, Et_val), (S_row, S_idx, S_val),
+            (St_row, St_idx, St_val))
 
     scale_d = _residuals(*mats, q, b, h, x, y, z, t, rd, re, ri, work)
     ab = np.empty(ab0.size)
@@ -452,7 +455,7 @@ def _solve(M: int, kl: int, ku: int, ld: int, ab0: Any, flat_h: Any, Hp: Any,
         it += 1
         for i in range(ns):
             W[i] = z[i] / t[i]
-        _csr_mul(G_ptr, G_idx, G_val, W, GW)
+        _coo_mul(G_row, G_idx, G_val, W, GW)
         if ric:
             hs[:] = hs0
             for e in range(nh):
@@ -472,7 +475,7 @@ def _solve(M: int, kl: int, ku: int, ld: int, ab0: Any, flat_h: Any, Hp: Any,
         for i in range(ns):
             Wri[i] = W[i] * ri[i]
             buf[i] = Wri[i] + z[i]
-        _csr_mul(St_ptr, St_idx, St_val, buf, sbuf)
+        _coo_mul(St_row, St_idx, St_val, buf, sbuf)
         for i in range(n):
             rhs[var_pos[i]] = -rd[i] - sbuf[i]
         if ric:
@@ -481,7 +484,7 @@ def _solve(M: int, kl: int, ku: int, ld: int, ab0: Any, flat_h: Any, Hp: Any,
             _band_solve(ab, M, kl, ku, ld, piv, rhs)
         for i in range(n):
             dxv[i] = rhs[var_pos[i]]
-        _csr_mul(S_ptr, S_idx, S_val, dxv, Sd)
+        _coo_mul(S_row, S_idx, S_val, dxv, Sd)
         for i in range(ns):
             dt[i] = Sd[i] + ri[i]
             dz[i] = -z[i] - W[i] * dt[i]
@@ -494,7 +497,7 @@ def _solve(M: int, kl: int, ku: int, ld: int, ab0: Any, flat_h: Any, Hp: Any,
         for i in range(ns):
             rct[i] = (sigma * mu - dt[i] * dz[i]) / t[i] - z[i]
             buf[i] = Wri[i] - rct[i]
-        _csr_mul(St_ptr, St_idx, St_val, buf, sbuf)
+        _coo_mul(St_row, St_idx, St_val, buf, sbuf)
         for i in range(meq):
             rhs[eq_pos[i]] = -re[i]
         for i in range(n):
@@ -508,7 +511,7 @@ def _solve(M: int, kl: int, ku: int, ld: int, ab0: Any, flat_h: Any, Hp: Any,
             dxv[i] = rhs[var_pos[i]]
             if not np.isfinite(dxv[i]):
                 finite = False
-        _csr_mul(S_ptr, S_idx, S_val, dxv, Sd)
+        _coo_mul(S_row, S_idx, S_val, dxv, Sd)
         for i in range(ns):
             dt[i] = Sd[i] + ri[i]
             dz[i] = rct[i] - W[i] * dt[i]
@@ -533,9 +536,9 @@ def _solve(M: int, kl: int, ku: int, ld: int, ab0: Any, flat_h: Any, Hp: Any,
 
 
 def _solve_qp(M: int, kl: int, ku: int, ld: int, ab0: Any, flat_h: Any, Hp: Any,
-              G_ptr: Any, G_idx: Any, G_val: Any, S_ptr: Any, S_idx: Any, S_val: Any,
-              St_ptr: Any, St_idx: Any, St_val: Any, P_ptr: Any, P_idx: Any, P_val: Any,
-              E_ptr: Any, E_idx: Any, E_src: Any, Et_ptr: Any, Et_idx: Any, Et_src: Any, Ax: Any,
+              G_row: Any, G_idx: Any, G_val: Any, S_row: Any, S_idx: Any, S_val: Any,
+              St_row: Any, St_idx: Any, St_val: Any, P_row: Any, P_idx: Any, P_val: Any,
+              E_row: Any, E_idx: Any, E_src: Any, Et_row: Any, Et_idx: Any, Et_src: Any, Ax: Any,
               q: Any, lb: Any, ub: Any, eq: Any, lower: Any, upper: Any, row: Any, sign: Any,
               var_pos: Any, eq_pos: Any, x_warm: Any, y_warm: Any, warm: bool,
               floor: float, centre: bool, max_iter: int, stall: int, eps_res: float, eps_mu: float, stall_mu: float,
@@ -593,8 +596,8 @@ def _solve_qp(M: int, kl: int, ku: int, ld: int, ab0: Any, flat_h: Any, Hp: Any,
         for i in range(ns):
             z0[i] = floor
     centred = centre and warm
-    it, code, res, z = _solve(M, kl, ku, ld, ab0, flat_h, Hp, G_ptr, G_idx, G_val, S_ptr, S_idx, S_val,
-                              St_ptr, St_idx, St_val, P_ptr, P_idx, P_val, E_ptr, E_idx, Ev, Et_ptr, Et_idx, Etv,
+    it, code, res, z = _solve(M, kl, ku, ld, ab0, flat_h, Hp, G_row, G_idx, G_val, S_row, S_idx, S_val,
+                              St_row, St_idx, St_val, P_row, P_idx, P_val, E_row, E_idx, Ev, Et_row, Et_idx, Etv,
                               q, b, h, var_pos, eq_pos, x, y, z0, floor, centred, max_iter, stall, eps_res,
                               eps_mu, stall_mu, step_frac, ric, N, slot, hs0, vx, vu, Fd, Gd)
     w = np.zeros(lb.size)
@@ -605,15 +608,15 @@ def _solve_qp(M: int, kl: int, ku: int, ld: int, ab0: Any, flat_h: Any, Hp: Any,
     return it, code, res, x, w
 
 
-def _rows(A_ptr: Any, A_idx: Any, A_val: Any, x: Any, lb: Any, ub: Any, ax: Any, below: Any, above: Any,
+def _rows(A_col: Any, A_idx: Any, A_val: Any, x: Any, lb: Any, ub: Any, ax: Any, below: Any, above: Any,
           row_tol: float) -> bool:
-    # A x (CSC, column by column, as scipy's csc_matvec) and each row's violation of its
-    # bounds; returns whether every row is within row_tol (NaN is not).
+    # A x (CSC, its entries in their CSC order with each one's column A_col: the same sums in
+    # the same order as scipy's csc_matvec column by column, without its inner loop of 2-6
+    # entries, as _coo_mul) and each row's violation of its bounds; returns whether every row
+    # is within row_tol (NaN is not).
     ax[:] = 0.0
-    for c in range(x.size):
-        xc = x[c]
-        for e in range(A_ptr[c], A_ptr[c + 1]):
-            ax[A_idx[e]] += A_val[e] * xc
+    for e in range(A_val.size):
+        ax[A_idx[e]] += A_val[e] * x[A_col[e]]
     ok = True
     for r in range(lb.size):
         below[r] = lb[r] - ax[r]
@@ -722,7 +725,7 @@ def _guess(guesses: Any, gi: int, lower: Any, upper: Any) -> None:
 
 def _candidates(M: int, kl: int, ku: int, ld: int, base: Any, fx_flat: Any, fx_owner: Any, fx_col: Any,
                 stat: Any, fx_diag: Any, fx_pos: Any, eq_pos: Any, eq_rows: Any, var_pos: Any, variables: Any,
-                A_ptr: Any, A_idx: Any, A_val: Any, br: Any, soft_start: int, lb: Any, ub: Any,
+                A_col: Any, A_idx: Any, A_val: Any, br: Any, soft_start: int, lb: Any, ub: Any,
                 lower: Any, upper: Any, tries: int, row_tol: float, dual_tol: float,
                 x: Any, lam: Any, sol: Any, below: Any, above: Any, wrong: Any, ab: Any, piv: Any,
                 reuse: bool, factored: Any, acc_pos: Any, jerk_pos: Any) -> Any:
@@ -778,7 +781,7 @@ def _candidates(M: int, kl: int, ku: int, ld: int, base: Any, fx_flat: Any, fx_o
         x[:] = 0.0
         for i in range(variables.size):
             x[variables[i]] = sol[var_pos[i]]
-        ok = _rows(A_ptr, A_idx, A_val, x, lb, ub, ax, below, above, row_tol)
+        ok = _rows(A_col, A_idx, A_val, x, lb, ub, ax, below, above, row_tol)
         lam[:] = 0.0
         for e in range(fx_flat.size):
             j = fx_owner[e]
@@ -806,7 +809,7 @@ def _candidates(M: int, kl: int, ku: int, ld: int, base: Any, fx_flat: Any, fx_o
 def _soft_search(M: int, kl: int, ku: int, ld: int, base: Any, cons_flat: Any, cons_mult: Any, cons_vals: Any,
                  mdiag_flat: Any, stat_flat: Any, stat_fix: Any, stat_scale: Any, stat_vals: Any, stat_col: Any,
                  fix_diag: Any, coef: Any, mi: Any, fi: Any, bound_pos: Any, fix_pos: Any, var_pos: Any,
-                 eq_pos: Any, eq_rows: Any, q: Any, q_fix: Any, A_ptr: Any, A_idx: Any, A_val: Any, cand: Any,
+                 eq_pos: Any, eq_rows: Any, q: Any, q_fix: Any, A_col: Any, A_idx: Any, A_val: Any, cand: Any,
                  lb: Any, ub: Any, lb_c: Any, ub_c: Any, soft_idx: Any, slack_of_soft: Any, guesses: Any,
                  budget: int, reg: float, conflict: float, row_tol: float, dual_tol: float,
                  lower: Any, upper: Any, x: Any, lam: Any, sol: Any, ab: Any, piv: Any, fset: Any,
@@ -916,7 +919,7 @@ def _soft_search(M: int, kl: int, ku: int, ld: int, base: Any, cons_flat: Any, c
                 gi += 1
                 continue
             break
-        ok = _rows(A_ptr, A_idx, A_val, x, lb, ub, ax, below, above, row_tol)
+        ok = _rows(A_col, A_idx, A_val, x, lb, ub, ax, below, above, row_tol)
         any_wrong = _wrong_signs(lam, lower, upper, dual_tol, wrong)
         if ok and not any_wrong:
             return 0, made, have
@@ -1097,7 +1100,7 @@ def kernels() -> SimpleNamespace:
         jit = numba.njit(cache=True, nogil=True)
         # Each function calls the others through this module's globals: rebind them compiled.
         g = globals()
-        for name in ("_csr_mul", "_swap_rows", "_eliminate", "_band_lu_steps", "_band_lu_from", "_band_lu",
+        for name in ("_coo_mul", "_swap_rows", "_eliminate", "_band_lu_steps", "_band_lu_from", "_band_lu",
                      "_band_solve", "_ric_factor", "_ric_solve", "_ratio", "_max_abs", "_residuals", "_solve",
                      "_solve_qp", "_rows", "_wrong_signs", "untangle", "_update", "_restart_at", "_guess",
                      "_candidates", "_soft_search", "_jerk_coefficients", "_regulator", "_violation", "_closed_form",

@@ -118,6 +118,50 @@ def test_band_lu_is_the_plain_loop_bit_for_bit(M, kl, ku):
     assert np.array_equal(piv, ref[0]) and np.array_equal(flat, ref[1]) and np.array_equal(x, ref[2])
 
 
+@pytest.mark.parametrize("shape, density", [((700, 450), 0.003), ((503, 303), 0.008), ((40, 30), 0.2), ((5, 9), 0.0)])
+def test_entry_order_products_are_the_row_and_column_loops_bit_for_bit(shape, density):
+    # The compiled products read a sparse matrix entry by entry in its storage order, with each
+    # entry's row (CSR: kernels._coo_mul) or column (CSC: kernels._rows), instead of row by row
+    # or column by column. Oracle: the plain loops in Python (the sums of scipy's csr_matvec and
+    # csc_matvec, in the same order), bit for bit; rows and columns with no entry, signed zeros
+    # and cancelling products included.
+    import scipy.sparse as sp
+
+    rng = np.random.default_rng(shape[0])
+    mat = sp.random(*shape, density=density, random_state=rng, format="csr")
+    mat.data[::7] = -0.0
+    mat.data[1::5] *= -1e8
+    mat.sort_indices()
+    v = rng.standard_normal(shape[1])
+    v[::3] *= 1e8
+    ref = np.zeros(shape[0])
+    for i in range(shape[0]):
+        acc = 0.0
+        for e in range(mat.indptr[i], mat.indptr[i + 1]):
+            acc += mat.data[e] * v[mat.indices[e]]
+        ref[i] = acc
+    kernels.kernels()  # binds the module's functions to their compiled forms
+    rows = np.repeat(np.arange(shape[0], dtype=mat.indices.dtype), np.diff(mat.indptr))
+    out = np.full(shape[0], np.nan)
+    kernels._coo_mul(rows, mat.indices, mat.data, v, out)
+    assert out.tobytes() == ref.tobytes()
+    csc = mat.tocsc()
+    csc.sort_indices()
+    ref_c = np.zeros(shape[0])
+    for c in range(shape[1]):
+        for e in range(csc.indptr[c], csc.indptr[c + 1]):
+            ref_c[csc.indices[e]] += csc.data[e] * v[c]
+    cols = np.repeat(np.arange(shape[1], dtype=csc.indices.dtype), np.diff(csc.indptr))
+    lb, ub = ref_c - 1.0, ref_c + 1.0
+    ax, below, above = np.empty(shape[0]), np.empty(shape[0]), np.empty(shape[0])
+    assert kernels._rows(cols, csc.indices, csc.data, v, lb, ub, ax, below, above, 0.0)
+    assert ax.tobytes() == ref_c.tobytes()
+    if shape[0] > 1:
+        ub[1] = ref_c[1] - 2.0  # a row above its upper bound
+        assert not kernels._rows(cols, csc.indices, csc.data, v, lb, ub, ax, below, above, 0.5)
+        assert above[1] == ax[1] - ub[1]
+
+
 def _row_entries(flat, M, kl, ku, r):
     """Positions of row ``r``'s band entries in column-major band storage."""
     c = np.arange(max(0, r - kl), min(M, r + ku + 1))

@@ -152,6 +152,8 @@ class BandedPath:
         self._base_vals: FloatArray = np.zeros(0)
         self._soft_start = self._soft.start
         self._chain = chain_positions(L, self.layouts[1].bound_rows)  # for kernels.untangle
+        # The column of each entry of A (CSC order): the compiled row checks' product (kernels._rows).
+        self._a_col = np.repeat(np.arange(L.n, dtype=L.A.indices.dtype), np.diff(L.A.indptr))
         # The compiled kernel's LU buffers, the set whose factors they hold and its (grid, P).
         self._k_ab: FloatArray = np.zeros(0)
         self._k_piv = np.empty(self.layouts[0].M, dtype=np.int64)
@@ -304,7 +306,7 @@ class BandedPath:
         code, tried, valid = kernels.candidates(
             lay.M, lay.kl, lay.ku, lay.shape[0], self._base_f, self._fx_flat_f, self._fx_owner, self._fx_col,
             self._base_vals, self._fx_diag_f, self._fx_pos, lay.eq_pos, lay.eq_rows, lay.var_pos, lay.variables,
-            A.indptr, A.indices, A.data, self.layouts[1].bound_rows, self._soft_start, step.lbd, step.ubd,
+            self._a_col, A.indices, A.data, self.layouts[1].bound_rows, self._soft_start, step.lbd, step.ubd,
             lower, upper, 1 + self._max_updates, ROW_TOL, DUAL_TOL, x, lam, sol, below, above, wrong,
             self._k_ab, self._k_piv, reuse, self._k_factored, *self._chain)
         self._k_tag = (key, Px) if valid else None

@@ -182,6 +182,8 @@ class BandedSoftPath:
         self._n, self._m = L.n, L.m
         self._cand = lay.cand_rows
         self._chain = chain_positions(step.layout, lay.cand_rows)  # for kernels.untangle
+        # The column of each entry of A (CSC order): the compiled row checks' product (kernels._rows).
+        self._a_col = np.repeat(np.arange(L.n, dtype=L.A.indices.dtype), np.diff(L.A.indptr))
         self._nc = lay.cand_rows.size
         # The one-stage shift of the warm start on the candidate rows (contiguous, last in the QP).
         self._shift = L.perm_y[lay.cand_rows] - lay.cand_rows[0]
@@ -425,7 +427,7 @@ class BandedSoftPath:
             lay.M, lay.kl, lay.ku, lay.shape[0], self._base_f, self._cons_flat_f, self._cons_mult, base.cons_vals,
             self._mdiag_flat_f, self._stat_flat_f, lay.stat_fix, base.stat_scale, base.stat_vals, lay.stat_col,
             self._fix_diag_f, base.coef, lay.mult_idx, lay.fix_idx, lay.bound_pos, lay.fix_pos, lay.var_pos,
-            lay.eq_pos, lay.eq_rows, q, q[lay.fix_var], A.indptr, A.indices, A.data, cand, lb, ub, lb[cand],
+            lay.eq_pos, lay.eq_rows, q, q[lay.fix_var], self._a_col, A.indices, A.data, cand, lb, ub, lb[cand],
             ub[cand], self._soft_idx, self._slack_of_soft, gs, budget, REGULARISATION, CONFLICT, ROW_TOL,
             DUAL_TOL, lower, upper, x, lam, sol, self._k_ab, self._k_piv, self._k_fset, reuse, self._minrow,
             *self._chain)
