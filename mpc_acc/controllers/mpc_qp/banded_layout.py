@@ -191,7 +191,7 @@ def banded_layout(layout: QpLayout, bounds: bool, soft: bool = False) -> BandedL
     p_row = P.indices
     p_src = np.flatnonzero((pos_var[p_row] >= 0) & (pos_var[p_col] >= 0))
     off = p_src[p_row[p_src] != p_col[p_src]]
-    a_col = np.repeat(np.arange(n), np.diff(A.indptr))
+    a_col = L.A_col
     a_row = A.indices
     a_src = np.flatnonzero(pos_row[a_row] >= 0)
     if np.any(pos_var[a_col[a_src]] < 0):  # pragma: no cover - structural invariant
@@ -290,7 +290,7 @@ def _soft_layout(layout: QpLayout, bounds: bool) -> SoftBandedLayout:
     p_row = P.indices
     p_src = np.arange(p_row.size)
     off = p_src[p_row != p_col]
-    a_col = np.repeat(np.arange(n), np.diff(A.indptr))
+    a_col = L.A_col
     a_row = A.indices
     a_src = np.flatnonzero(pos_row[a_row] >= 0)
     bpos = pos_row[mult_rows]

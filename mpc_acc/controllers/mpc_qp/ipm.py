@@ -340,7 +340,7 @@ class BandedIpm:
         P, A = L.P, L.A
         p_col = np.repeat(np.arange(n), np.diff(P.indptr))
         p_row = P.indices
-        a_col = np.repeat(np.arange(n), np.diff(A.indptr))
+        a_col = L.A_col
         a_row = A.indices
         C = sp.csc_matrix((L.A_vals[L.A_order], A.indices, A.indptr), shape=A.shape).tocsr()
         pairs: dict[tuple[int, int], int] = {}

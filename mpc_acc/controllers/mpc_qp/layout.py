@@ -313,6 +313,8 @@ class QpLayout:
         Constraint matrix (its ``data`` is what the step last wrote).
     A_order, A_vals
         ``A.data = A_vals[A_order]``; ``A_vals[dyn_entries]`` are the h-dependent values.
+    A_col : ndarray
+        The column of each entry of ``A`` (CSC order).
     dyn_entries : ndarray, shape (N, 6)
         Value indices of ``h, h^2/2, h^3/6, -h, -h^2/2, -h`` per stage.
     P : scipy.sparse.csc_matrix
@@ -360,6 +362,7 @@ class QpLayout:
         self.blocks = blocks
         self.specs = {spec.name: spec for spec in ROW_BLOCKS}
         self.A, self.A_order, self.A_vals = At.finish((r, n))
+        self.A_col = np.repeat(np.arange(n), np.diff(self.A.indptr))
         self.dyn_entries = np.array(dyn, dtype=np.intp).reshape(N, 6)
 
         # One-stage shift of a plan on the uniform grid (every stage one dt): the warm start

@@ -152,8 +152,7 @@ class BandedPath:
         self._base_vals: FloatArray = np.zeros(0)
         self._soft_start = self._soft.start
         self._chain = chain_positions(L, self.layouts[1].bound_rows)  # for kernels.untangle
-        # The column of each entry of A (CSC order): the compiled row checks' product (kernels._rows).
-        self._a_col = np.repeat(np.arange(L.n, dtype=L.A.indices.dtype), np.diff(L.A.indptr))
+        self._a_col = L.A_col  # for the compiled row checks (kernels._rows)
         # The compiled kernel's LU buffers, the set whose factors they hold and its (grid, P).
         self._k_ab: FloatArray = np.zeros(0)
         self._k_piv = np.empty(self.layouts[0].M, dtype=np.int64)
@@ -169,7 +168,7 @@ class BandedPath:
         pos_of_var = np.full(self._n, -1, dtype=np.intp)
         pos_of_var[lay.variables] = lay.var_pos
         A = L.A
-        a_col = np.repeat(np.arange(self._n), np.diff(A.indptr))
+        a_col = L.A_col
         values = L.A_vals[L.A_order]
         br = L.bound_rows
         var = np.full(br.size, -1, dtype=np.intp)

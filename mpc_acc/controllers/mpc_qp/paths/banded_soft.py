@@ -182,8 +182,7 @@ class BandedSoftPath:
         self._n, self._m = L.n, L.m
         self._cand = lay.cand_rows
         self._chain = chain_positions(step.layout, lay.cand_rows)  # for kernels.untangle
-        # The column of each entry of A (CSC order): the compiled row checks' product (kernels._rows).
-        self._a_col = np.repeat(np.arange(L.n, dtype=L.A.indices.dtype), np.diff(L.A.indptr))
+        self._a_col = L.A_col  # for the compiled row checks (kernels._rows)
         self._nc = lay.cand_rows.size
         # The one-stage shift of the warm start on the candidate rows (contiguous, last in the QP).
         self._shift = L.perm_y[lay.cand_rows] - lay.cand_rows[0]
