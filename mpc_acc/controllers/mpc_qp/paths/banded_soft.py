@@ -30,7 +30,9 @@ at once.
 With numba the whole search runs in one compiled call
 (:func:`~mpc_acc.controllers.mpc_qp.kernels.soft_search`, the same steps with
 the interior point's band LU, each candidate's LU started again from the first
-row its set changes since the last one, bit for bit the whole LU; ``ipm_compiled
+row its set changes since the last one factorised, bit for bit the whole LU; the
+last LU is kept between searches on the same grid and P, so the step after a
+preparation the path answered factorises nothing for the same set; ``ipm_compiled
 = false``: LAPACK and numpy, the factorisations then kept while the grid, P and
 the set stay the same).
 """
