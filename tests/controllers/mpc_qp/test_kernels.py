@@ -9,9 +9,11 @@ mpc-qp's own QPs where different constraints bind, cold and warm.
 from __future__ import annotations
 
 import math
+import time
 
 import numpy as np
 import pytest
+import scipy.sparse as sp
 from scipy.linalg.lapack import dgbtrf, dgbtrs
 from test_ipm import OBSERVATIONS, _qp
 
@@ -125,8 +127,6 @@ def test_entry_order_products_are_the_row_and_column_loops_bit_for_bit(shape, de
     # or column by column. Oracle: the plain loops in Python (the sums of scipy's csr_matvec and
     # csc_matvec, in the same order), bit for bit; rows and columns with no entry, signed zeros
     # and cancelling products included.
-    import scipy.sparse as sp
-
     rng = np.random.default_rng(shape[0])
     mat = sp.random(*shape, density=density, random_state=rng, format="csr")
     mat.data[::7] = -0.0
@@ -295,7 +295,6 @@ def test_compiled_cap_stall_and_deadline():
     # The band LU's iterations are timed too (the cap of a solve the recursion hands to it):
     # dearer than the recursion's, and the measurement leaves the recursion on.
     assert fast.riccati and fast.iter_cost_band_s >= fast.iter_cost_s > 0.0
-    import time
 
     r = fast.solve(*args, deadline=time.perf_counter() + 0.5 * fast.iter_cost_s)
     assert r.reason == "deadline" and r.iterations == 0
