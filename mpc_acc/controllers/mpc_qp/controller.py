@@ -132,6 +132,7 @@ from mpc_acc.controllers.common.memory import LeaderMemory, LeaderStatus
 from mpc_acc.controllers.common.prediction import leader_prediction, leader_state
 from mpc_acc.controllers.mpc_qp.chain import SolveChain
 from mpc_acc.controllers.mpc_qp.data import StepData
+from mpc_acc.controllers.mpc_qp.lane import Steady, SteadyLane
 from mpc_acc.controllers.mpc_qp.layout import QpLayout
 from mpc_acc.controllers.mpc_qp.options import MpcQpOptions
 from mpc_acc.controllers.mpc_qp.parametric import ParametricMap
@@ -157,6 +158,7 @@ FloatArray = npt.NDArray[np.float64]
 _LEADER, _HELD, _LOST = LeaderStatus.LEADER, LeaderStatus.HELD, LeaderStatus.LOST
 _DEADLINE = SolveStatus.DEADLINE
 _IPM = SolveStatus.IPM
+_PARAMETRIC = SolveStatus.PARAMETRIC
 
 SOLVE_SHARE = 0.8
 """Share of the step budget the solve chain may use (the rest: the command, the shield, the loop)."""
@@ -263,7 +265,7 @@ class MpcQpController(Controller):
 
     name = "mpc-qp"
     Options: ClassVar[type[MpcQpOptions]] = MpcQpOptions
-    _last_solved: _Solved | None
+    _last_solved: _Solved | Steady | None
     _last_built: Plan | None
 
     def __init__(self, config: ControllerConfig) -> None:
@@ -327,6 +329,10 @@ class MpcQpController(Controller):
         else:
             self.paths["qpsolvers"] = QpSolversPath(self._data, self._memory, qp_name)
         self._chain = SolveChain(list(self.paths.values()), parametric)
+        # The parametric step at the plain horizon in one pass (the same answers: lane.py).
+        lane = SteadyLane(self._data, parametric) if parametric is not None and o.steady_lane \
+            else None
+        self._lane = lane if lane is not None and lane.enabled else None
         # The solve chain's share of the step budget (none without a budget, or for a qpsolvers backend).
         self._solve_budget = SOLVE_SHARE * o.step_budget * config.dt if direct and o.step_budget > 0.0 else math.inf
         self._counters = [(path, name) for path in self.paths.values() for name in PATH_COUNTERS
@@ -618,8 +624,12 @@ class MpcQpController(Controller):
             vl, al = step.vl, step.al
         return _Solved(sol, vl, al, step.tk, step.hs, step.t0, step.t_rem, leader, step.headway_params)
 
-    def _plan_from(self, solved: _Solved) -> Plan:
+    def _plan_from(self, solved: _Solved | Steady) -> Plan:
         """The plan of a solve (views of its arrays; NaN without a solution)."""
+        if isinstance(solved, Steady):  # the lane's answer: the parametric path's Solution, built now
+            zs, vls, als = solved.pm.plan(solved.out)
+            solved = _Solved(Solution(_PARAMETRIC, True, zs, vls, als, 0, solved.solve_time_s), vls, als,
+                             solved.tk, solved.hs, solved.t0, 0.0, True, self._data.headway_params)
         sol, vl, al, tk, hs, t0, t_rem, leader, headway_params = solved
         N, z = self._N, sol.z
         if z is not None:
@@ -663,6 +673,23 @@ class MpcQpController(Controller):
         lost = mem.lost_speed
         v_set = cfg.v_set if kind is not _LOST or lost is None else min(cfg.v_set, lost)
 
+        info: dict[str, Any]
+        lane = self._lane
+        if lane is not None and leader and v0 is not None and a0 is not None:
+            self._chain.learn()  # (as _solve does first)
+            steady = lane.try_step(obs.t, v0, a0, gap, v_l, a_l, t_rem, v_set)
+            if steady is not None:
+                # The general path's success below, for the parametric answer (a leader, no arrival ahead).
+                t_arr = eng.t_arrival
+                info = {"t_arrival": t_arr if t_arr is not None else math.nan, "t_rem": t_rem, "leader": kind,
+                        "solve_time_s": steady.solve_time_s, "status": _PARAMETRIC, "iterations": 0,
+                        "h": self._data.h, "mode": "follow"}
+                self._last_solved, self._last_built, self._last_plan_step = steady, None, self._step_no
+                pm = steady.pm
+                jerk = clip_jerk(float(steady.out[pm.n_check + self._iu]), a0, self._jl0, cfg)
+                self._next = (obs.t, v0, a0, gap, v_l, a_l, True, v_set, jerk)
+                return _command(jerk, "follow", True, info)
+
         solved: _Solved | None = None
         err = ""
         if v0 is None or a0 is None:
@@ -680,7 +707,6 @@ class MpcQpController(Controller):
         a_now = a0 if a0 is not None else 0.0
         v_now = v0 if v0 is not None else 0.0
         t_arr = eng.t_arrival if (leader and eng.t_arrival is not None) else math.nan
-        info: dict[str, Any]
         sol = solved.solution if solved is not None else None
         if sol is not None:
             info = {"t_arrival": t_arr, "t_rem": t_rem, "leader": kind, "solve_time_s": sol.solve_time_s,

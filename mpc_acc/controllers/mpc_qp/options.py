@@ -84,6 +84,10 @@ class SolvePaths(Options):
     parametric: bool = option(
         True, doc="steady following: a recurring banded solve kept as a matrix times nine numbers (needs banded "
         "and a jerk limit that does not depend on speed)")
+    steady_lane: bool = option(
+        True, doc="a step the parametric path answers at the plain horizon N dt decided and recorded in one "
+        "pass (mpc_acc.controllers.mpc_qp.lane), the same answer bit for bit without the general path's "
+        "bookkeeping (~5 us of ~26 measured); off: every step through the solve chain (needs parametric)")
     banded: bool = option(
         True, doc="exact solve of the stage-ordered banded KKT system of the last active set of the acceleration, "
         "speed and jerk bounds (LAPACK gbtrf, linear in N)")

@@ -21,13 +21,14 @@ OLD_KEYS = {
     "sigma", "alpha", "adaptive_rho", "adaptive_rho_interval", "check_termination", "polish_refine_iter",
     "kkt_cache", "banded", "banded_iter", "fast_path", "parametric", "regulate_inside",
 }
-# Added since: the soft banded path (issue 12), the step's time budget and the interior point's cap.
-NEW_KEYS = {"banded_soft", "step_budget", "ipm_max_iter", "ipm_polish", "ipm_backup", "ipm_compiled",
+# Added since: the soft banded path (issue 12), the step's time budget and the interior point's cap, the
+# steady lane.
+NEW_KEYS = {"banded_soft", "steady_lane", "step_budget", "ipm_max_iter", "ipm_polish", "ipm_backup", "ipm_compiled",
             "ipm_riccati", "prepare", "prepare_maps", "ipm_certify", "ipm_warm_centre",
             "miss_accel", "miss_gap"}
 BOOLS = {"prepare", "prepare_maps", "ipm_certify", "ipm_warm_centre", "ipm_polish", "ipm_backup", "ipm_compiled",
          "ipm_riccati", "polish", "uniform_stages", "adaptive_rho", "kkt_cache", "banded", "fast_path", "parametric",
-         "regulate_inside", "banded_soft"}
+         "regulate_inside", "banded_soft", "steady_lane"}
 INTS = {"hold_steps", "osqp_scaling", "max_iter", "adaptive_rho_interval", "check_termination",
         "polish_refine_iter", "banded_iter", "ipm_max_iter"}
 

@@ -212,8 +212,9 @@ def test_parametric_path_does_not_change_closed_loop(scenario):
     runs = {}
     regimes: list[int] = []
     for on in (1, 0):
+        # (steady_lane off: the lane answers without the path's try_solve, which this test records.)
         cfg = replace(sc.config, options={**sc.config.options, "parametric": on, "t_arrival_max": 0.0,
-                                          "prepare": False})
+                                          "prepare": False, "steady_lane": False})
         ctrl = MpcQpController(cfg)
         if on:
             path = ctrl.paths["parametric"]

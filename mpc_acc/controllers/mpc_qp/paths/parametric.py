@@ -101,25 +101,40 @@ class ParametricPath:
             return None
         Px = step.P_cache.get((T_h, n_track, vq))
         t1 = time.perf_counter()
-        th: FloatArray | None = None
-        for pm in reversed(maps):
-            if pm.Px is not Px or pm.key != key:
-                continue
-            if th is None:
-                x_stop = parametric.stop_distance(v_l, a_l) if reg >= _STOP else None
-                th, th_norm = parametric.theta(step.gap0, step.v0, a0, v_l, a_l, x_stop)
-            out = pm.evaluate(th, th_norm, self._nonpositive)
-            if out is not None:
-                break
-        else:
+        found = self.search(key, Px, step.gap0, step.v0, a0, v_l, a_l)
+        if found is None:
             return None
+        pm, out, th = found
         zs, vl, al = pm.plan(out)
+        self.accept(pm, out, th, step.t0, step.uniform)
+        return Solution(_PARAMETRIC, True, zs, vl, al, 0, time.perf_counter() - t1)
+
+    def accept(self, pm: ParametricMap, out: FloatArray, th: FloatArray, t0: float, uniform: bool) -> None:
+        """Count and record an answer of :meth:`search` (the step's time and whether its grid is uniform)."""
         self.hits += 1
         # The whole primal and the dual are only built if a later step needs a warm start.
         mem = self._memory
-        mem.record_lazy(pm, out, th, step.t0, step.uniform)
-        mem.active, mem.stable = pm.active, (T_h, pm.Px)
-        return Solution(_PARAMETRIC, True, zs, vl, al, 0, time.perf_counter() - t1)
+        mem.record_lazy(pm, out, th, t0, uniform)
+        mem.active, mem.stable = pm.active, (pm.key[0], pm.Px)
+
+    def search(self, key: tuple[float, int, float, int, float], Px: FloatArray | None, gap0: float, v0: float,
+               a0: float, v_l: float, a_l: float) -> tuple[ParametricMap, FloatArray, FloatArray] | None:
+        """The newest map of ``key`` and P values ``Px`` whose certificate holds: ``(map, W theta, theta)``, or None.
+
+        ``v_l`` is the leader speed floored at 0 (theta's); ``key[3]`` the regime.
+        """
+        th: FloatArray | None = None
+        th_norm = 0.0
+        for pm in reversed(self.maps):
+            if pm.Px is not Px or pm.key != key:
+                continue
+            if th is None:
+                x_stop = parametric.stop_distance(v_l, a_l) if key[3] >= _STOP else None
+                th, th_norm = parametric.theta(gap0, v0, a0, v_l, a_l, x_stop)
+            out = pm.evaluate(th, th_norm, self._nonpositive)
+            if out is not None:
+                return pm, out, th
+        return None
 
     def learn(self, step: StepData, eager: bool = False) -> None:
         """After a banded solve of this step: build its map when the same system answered the last step too.
