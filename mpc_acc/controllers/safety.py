@@ -50,6 +50,7 @@ from typing import Any
 
 from mpc_acc.controllers.base import Command, Controller, Observation
 from mpc_acc.controllers.common.commands import brake_jerk, braking_jerk
+from mpc_acc.controllers.common.compiled import direct
 from mpc_acc.controllers.options import Options, option
 from mpc_acc.limits import LimitProfile
 
@@ -342,7 +343,8 @@ def _compiled() -> Any:
             bound, exact = g["_next_margin_bound"], g["_margin_exact"]
             bound(40.0, 20.0, 0.0, 20.0, 0.0, 3.0, 0.1, 0.01, 0.001, 3.0, 2.5, 0.0025)  # compile or load now
             exact(40.0, 20.0, 0.0, 20.0, 3.0, 2.5, 3.0)
-            _COMPILED = types.SimpleNamespace(bound=bound, exact=exact)
+            # Called without the dispatch: the shield passes floats only, the types of the calls above.
+            _COMPILED = types.SimpleNamespace(bound=direct(bound), exact=direct(exact))
     return _COMPILED or None
 
 
@@ -415,6 +417,7 @@ class SafetyShield(Controller):
         # The cheap test compiled (_compiled_bound) where its inputs are plain floats: a constant
         # finite jerk limit, finite limits and the plant's coordinates (not the lag model's).
         self._D = -lim.a_min
+        self._a_min, self._a_max = lim.a_min, lim.a_max
         self._s_min = self.shield.s_min
         self._range = inner.config.detection_range
         self._hold_s, self._jump_tol = self.shield.hold_s, self.shield.jump_tol
@@ -465,7 +468,7 @@ class SafetyShield(Controller):
         self._last_va = (obs.v if math.isfinite(obs.v) else 0.0, obs.a if math.isfinite(obs.a) else 0.0)
         self._emergency = False
 
-    def _safe_after(self, obs: Observation, jerk: float, D_l: float, threshold: float) -> bool:
+    def _safe_after(self, obs: Observation, jerk: float, D_l: float, threshold: float, cheap: bool = True) -> bool:
         """Whether the state after one step of ``jerk`` keeps the certificate at ``threshold``.
 
         The next state: gap, follower speed and acceleration, leader speed after one
@@ -473,11 +476,12 @@ class SafetyShield(Controller):
         braking at ``D_l`` now). The exact test is ``braking_margin(next state) - J
         dt^3 >= threshold``. The bound is a lower bound of the exact margin
         (docs/safety.md), so a finite bound at or above ``threshold`` proves the
-        exact test passes; otherwise the exact test decides, as before.
+        exact test passes; otherwise the exact test decides, as before. ``cheap =
+        False``: the compiled bound was tried already (:meth:`step`) and did not decide.
         """
         dt = self._dt
         fn = self._bound
-        if fn is not None:  # the cheap test compiled: bit for bit _next_margin_bound
+        if fn is not None and cheap:  # the cheap test compiled: bit for bit _next_margin_bound
             bound = fn(obs.gap, obs.v, obs.a, obs.v_l, jerk, D_l, dt, self._dt2, self._dt3, self._D, self._J_const,
                        self._allowance)
             if threshold <= bound < math.inf:
@@ -602,10 +606,11 @@ class SafetyShield(Controller):
         # commands.clip_jerk: when no jerk reaches the comfort band in one step (lo > hi)
         # the inner jerk is left to the certificate below instead of being forced to +-J.
         # max(-J, x) and min(J, x) in the builtins' order (also for NaN), written out.
-        lo = (lim.a_min - obs.a) / dt
+        a = obs.a
+        lo = (self._a_min - a) / dt
         if not lo > -J:
             lo = -J
-        hi = (lim.a_max - obs.a) / dt
+        hi = (self._a_max - a) / dt
         if not hi < J:
             hi = J
         if lo <= hi and not lo <= jerk <= hi:
@@ -618,7 +623,16 @@ class SafetyShield(Controller):
         D_obs = -obs.a_l
         D_l = self.D_l
         D_cert = D_obs if D_obs > D_l else D_l  # NaN a_l: the envelope's D_l
-        if self._safe_after(obs, jerk, D_cert, self._s_min):
+        s_min = self._s_min
+        fn = self._bound
+        if fn is not None:  # _safe_after's cheap test, inline (it runs on every step)
+            bound = fn(obs.gap, obs.v, a, obs.v_l, jerk, D_cert, dt, self._dt2, self._dt3, self._D, J0,
+                       self._allowance)
+            if s_min <= bound < math.inf:
+                self.cheap_hits += 1
+                self._emergency = False
+                return cmd
+        if self._safe_after(obs, jerk, D_cert, s_min, cheap=False):
             self._emergency = False
             return cmd
         brake = brake_jerk(obs.a, lim.a_min, J, dt)

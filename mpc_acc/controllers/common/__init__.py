@@ -9,6 +9,7 @@ module              concept                                        used by
 :mod:`.engagement`  when an approach (re)engages                   mpc-nlp (mpc-qp: the same rule inline)
 :mod:`.memory`      the missing-leader memory, ``LeaderStatus``    mpc-qp, mpc-nlp
 :mod:`.commands`    the clip and the braking law                   mpc-qp, mpc-nlp, minjerk, do-mpc, the shield
+:mod:`.compiled`    compiled functions called without dispatch     mpc-qp, the shield
 ==================  =============================================  ===============================================
 
 Each module's docstring lists what each law passes. No module here imports a

@@ -58,6 +58,9 @@ class LeaderStatus(StrEnum):
     LOST = "lost"
 
 
+_LEADER, _FREE = LeaderStatus.LEADER, LeaderStatus.FREE
+
+
 class LeaderMemory:
     """The last valid leader, the follower's odometry and the count of missing steps.
 
@@ -166,15 +169,16 @@ class LeaderMemory:
             ``(LEADER or HELD, gap, v_l, a_l)``, or ``(FREE or LOST, inf, 0, 0)`` without a leader.
         """
         self.advance(obs, jerk)
-        if obs.has_leader:
+        g = obs.gap
+        if math.isfinite(g) and math.isfinite(obs.v_l) and math.isfinite(obs.a_l):  # obs.has_leader, inline
             self.missing = 0
             self.lost_speed = None
-            self._ref = (obs.t, obs.gap, obs.v_l, obs.a_l, self.odometer)
+            self._ref = (obs.t, g, obs.v_l, obs.a_l, self.odometer)
             self._since = 0.0
-            if obs.gap > self.detection_range:
-                return LeaderStatus.FREE, math.inf, 0.0, 0.0
-            return LeaderStatus.LEADER, obs.gap, obs.v_l, obs.a_l
-        if obs.gap == math.inf:
+            if g > self.detection_range:
+                return _FREE, math.inf, 0.0, 0.0
+            return _LEADER, g, obs.v_l, obs.a_l
+        if g == math.inf:
             self.missing = 0
             self.lost_speed = None
             self._ref = None

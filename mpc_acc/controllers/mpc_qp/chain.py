@@ -56,6 +56,11 @@ class SolveChain:
                 return sol
         raise AssertionError("the last solve path always answers")  # pragma: no cover
 
+    @property
+    def pending(self) -> bool:
+        """Whether a lesson waits for :meth:`learn`."""
+        return self._pending is not None
+
     def learn(self, eager: bool = False) -> bool:
         """Teach the parametric path the last solve's banded answer, if one is pending.
 

@@ -197,7 +197,13 @@ def _command(jerk: float, mode: str, ok: bool, info: dict[str, Any]) -> Command:
     The result is the same frozen ``Command``.
     """
     cmd = object.__new__(Command)
-    cmd.__dict__.update(jerk=jerk, accel=None, mode=mode, solver_ok=ok, fallback=not ok, info=info)
+    d = cmd.__dict__  # (item by item: ~0.2 us less than update() with keywords)
+    d["jerk"] = jerk
+    d["accel"] = None
+    d["mode"] = mode
+    d["solver_ok"] = ok
+    d["fallback"] = not ok
+    d["info"] = info
     return cmd
 
 
@@ -333,6 +339,10 @@ class MpcQpController(Controller):
         lane = SteadyLane(self._data, parametric) if parametric is not None and o.steady_lane \
             else None
         self._lane = lane if lane is not None and lane.enabled else None
+        # clip_jerk's acceleration limits and dt (an infinite limit: no bound, as clip_jerk's isfinite test).
+        self._clip_limits = (lim.a_min if math.isfinite(lim.a_min) else -math.inf,
+                             lim.a_max if math.isfinite(lim.a_max) else math.inf, float(config.dt))
+        self._jl_finite = math.isfinite(self._jl0)
         # The solve chain's share of the step budget (none without a budget, or for a qpsolvers backend).
         self._solve_budget = SOLVE_SHARE * o.step_budget * config.dt if direct and o.step_budget > 0.0 else math.inf
         self._counters = [(path, name) for path in self.paths.values() for name in PATH_COUNTERS
@@ -676,7 +686,9 @@ class MpcQpController(Controller):
         info: dict[str, Any]
         lane = self._lane
         if lane is not None and leader and v0 is not None and a0 is not None:
-            self._chain.learn()  # (as _solve does first)
+            chain = self._chain
+            if chain.pending:
+                chain.learn()  # (as _solve does first)
             steady = lane.try_step(obs.t, v0, a0, gap, v_l, a_l, t_rem, v_set)
             if steady is not None:
                 # The general path's success below, for the parametric answer (a leader, no arrival ahead).
@@ -685,8 +697,23 @@ class MpcQpController(Controller):
                         "solve_time_s": steady.solve_time_s, "status": _PARAMETRIC, "iterations": 0,
                         "h": self._data.h, "mode": "follow"}
                 self._last_solved, self._last_built, self._last_plan_step = steady, None, self._step_no
-                pm = steady.pm
-                jerk = clip_jerk(float(steady.out[pm.n_check + self._iu]), a0, self._jl0, cfg)
+                # clip_jerk(jerk, a0, jl0, cfg) with its limits' constants (a constant jerk limit), inline.
+                jerk = float(steady.out[steady.pm.n_check + self._iu])
+                if not math.isfinite(jerk):
+                    jerk = 0.0
+                a_lo, a_hi, dt = self._clip_limits
+                lo = (a_lo - a0) / dt
+                hi = (a_hi - a0) / dt
+                if lo > jerk:
+                    jerk = lo
+                if hi < jerk:
+                    jerk = hi
+                jl = self._jl0
+                if self._jl_finite:
+                    if -jl > jerk:
+                        jerk = -jl
+                    if jl < jerk:
+                        jerk = jl
                 self._next = (obs.t, v0, a0, gap, v_l, a_l, True, v_set, jerk)
                 return _command(jerk, "follow", True, info)
 

@@ -18,6 +18,7 @@ from typing import ClassVar
 import numpy as np
 import numpy.typing as npt
 
+from mpc_acc.controllers.common.compiled import direct
 from mpc_acc.controllers.common.prediction import leader_prediction
 from mpc_acc.controllers.mpc_qp import kernels, parametric
 from mpc_acc.controllers.mpc_qp.data import StepData
@@ -69,6 +70,9 @@ class ParametricPath:
         self._nonpositive = kernels.kernels().nonpositive if compiled and kernels.AVAILABLE else None
         if self._nonpositive is not None:
             self._nonpositive(np.zeros(1), 1)  # its machine code for the maps' arrays, loaded now
+            # Called without the dispatch: its arguments are always a map's product (float64, 1-D,
+            # contiguous) and an int, the types of the call above.
+            self._nonpositive = direct(self._nonpositive)
         self._memory = memory
         self._banded = banded
         self._t_accel = t_accel
