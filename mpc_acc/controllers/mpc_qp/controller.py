@@ -589,24 +589,29 @@ class MpcQpController(Controller):
         self._memory.hard_at = math.nan
         self._data.deadline = time.perf_counter() + self._solve_budget
         try:
-            sol = self._solve(t1, v1, a1, gap, v_l, a_l, leader, t_rem, v_set, prev).solution
-            ok = sol.ok
-            if ok:
-                self._memory.ahead_at = t1  # (not before: the step's own search is capped after it)
-            soft = self.paths.get("banded_soft")
-            if ok and sol.status is _IPM and isinstance(soft, BandedSoftPath):
-                # The interior point's answer is the optimum to its tolerance; the exact solve of
-                # the active set its dual shows, when it passes the certificate within
-                # PREPARE_POLISH_TRIES candidates, leaves that set for the next step's soft path.
-                # When it does not, the next step's banded paths would fail as theirs did here:
-                # it goes to the interior point (hard_at), warm from this answer.
-                mem = self._memory
-                dual = mem.dual
-                pol = soft.polish(self._data, dual, budget=PREPARE_POLISH_TRIES) if dual is not None else None
-                if pol is not None and mem.active is not None:
-                    mem.soft_active = None  # no soft row in the set: the (cheaper) banded path's guess
-                if pol is None:
-                    mem.hard_at = t1
+            lane = self._lane
+            if lane is not None and leader and self._steady(t1, v1, a1, gap, v_l, a_l, t_rem, v_set) is not None:
+                self._memory.ahead_at = t1  # the parametric answer (a map's: nothing to polish)
+                ok = True
+            else:
+                sol = self._solve(t1, v1, a1, gap, v_l, a_l, leader, t_rem, v_set, prev).solution
+                ok = sol.ok
+                if ok:
+                    self._memory.ahead_at = t1  # (not before: the step's own search is capped after it)
+                soft = self.paths.get("banded_soft")
+                if ok and sol.status is _IPM and isinstance(soft, BandedSoftPath):
+                    # The interior point's answer is the optimum to its tolerance; the exact solve of
+                    # the active set its dual shows, when it passes the certificate within
+                    # PREPARE_POLISH_TRIES candidates, leaves that set for the next step's soft path.
+                    # When it does not, the next step's banded paths would fail as theirs did here:
+                    # it goes to the interior point (hard_at), warm from this answer.
+                    mem = self._memory
+                    dual = mem.dual
+                    pol = soft.polish(self._data, dual, budget=PREPARE_POLISH_TRIES) if dual is not None else None
+                    if pol is not None and mem.active is not None:
+                        mem.soft_active = None  # no soft row in the set: the (cheaper) banded path's guess
+                    if pol is None:
+                        mem.hard_at = t1
         except Exception:  # the next step solves its own QP anyway: only the guess is lost
             ok = False
         finally:
@@ -617,6 +622,14 @@ class MpcQpController(Controller):
             self.prepared += 1
         else:
             self.prepare_failures += 1
+
+    def _steady(self, t: float, v0: float, a0: float, gap: float, v_l: float, a_l: float, t_rem: float,
+                v_set: float) -> Steady | None:
+        """The steady lane's answer for a step with a leader (None: the solve chain's turn, nothing written)."""
+        chain = self._chain
+        if chain.pending:
+            chain.learn()  # (as _solve does first)
+        return self._lane.try_step(t, v0, a0, gap, v_l, a_l, t_rem, v_set)  # type: ignore[union-attr]
 
     def _plan(self, t0: float, v0: float, a0: float, gap0: float, v_l: float, a_l: float,
               leader: bool, t_rem: float, v_set: float, prev: Plan | None) -> Plan:
@@ -686,10 +699,7 @@ class MpcQpController(Controller):
         info: dict[str, Any]
         lane = self._lane
         if lane is not None and leader and v0 is not None and a0 is not None:
-            chain = self._chain
-            if chain.pending:
-                chain.learn()  # (as _solve does first)
-            steady = lane.try_step(obs.t, v0, a0, gap, v_l, a_l, t_rem, v_set)
+            steady = self._steady(obs.t, v0, a0, gap, v_l, a_l, t_rem, v_set)
             if steady is not None:
                 # The general path's success below, for the parametric answer (a leader, no arrival ahead).
                 t_arr = eng.t_arrival

@@ -138,11 +138,12 @@ def test_a_failed_preparation_leaves_the_next_step_to_its_own_solve(monkeypatch)
         def broken(*args, **kw):
             raise FloatingPointError("injected")
 
-        inner._solve = broken
+        inner._solve = inner._steady = broken  # the chain and the steady lane alike
         try:
             type(inner)._solve_ahead(inner, *args)
         finally:
             inner._solve = plan
+            del inner._steady
 
     monkeypatch.setattr(inner, "_solve_ahead", failing_solve_ahead)
     res = simulate(sc, ctrl)
