@@ -584,34 +584,41 @@ class MpcQpController(Controller):
     def _solve_ahead(self, t1: float, v1: float, a1: float, gap: float, v_l: float, a_l: float, leader: bool,
                      t_rem: float, v_set: float) -> None:
         """Solve the QP of an observation still to come (the paths' counters left as they were)."""
+        self._memory.hard_at = math.nan
+        if self._lane is not None and leader:
+            # The steady lane first, uncounted (it writes nothing when it refuses): the parametric
+            # answer, a map's, leaves nothing to polish.
+            try:
+                steady = self._steady(t1, v1, a1, gap, v_l, a_l, t_rem, v_set, count=False)
+            except Exception:  # (as below: the next step solves its own QP anyway)
+                self.prepare_failures += 1
+                return
+            if steady is not None:
+                self._memory.ahead_at = t1
+                self.prepared += 1
+                return
         prev = self._last_plan() if self._data.needs_prev else None
         kept = [(path, name, getattr(path, name)) for path, name in self._counters]
-        self._memory.hard_at = math.nan
         self._data.deadline = time.perf_counter() + self._solve_budget
         try:
-            lane = self._lane
-            if lane is not None and leader and self._steady(t1, v1, a1, gap, v_l, a_l, t_rem, v_set) is not None:
-                self._memory.ahead_at = t1  # the parametric answer (a map's: nothing to polish)
-                ok = True
-            else:
-                sol = self._solve(t1, v1, a1, gap, v_l, a_l, leader, t_rem, v_set, prev).solution
-                ok = sol.ok
-                if ok:
-                    self._memory.ahead_at = t1  # (not before: the step's own search is capped after it)
-                soft = self.paths.get("banded_soft")
-                if ok and sol.status is _IPM and isinstance(soft, BandedSoftPath):
-                    # The interior point's answer is the optimum to its tolerance; the exact solve of
-                    # the active set its dual shows, when it passes the certificate within
-                    # PREPARE_POLISH_TRIES candidates, leaves that set for the next step's soft path.
-                    # When it does not, the next step's banded paths would fail as theirs did here:
-                    # it goes to the interior point (hard_at), warm from this answer.
-                    mem = self._memory
-                    dual = mem.dual
-                    pol = soft.polish(self._data, dual, budget=PREPARE_POLISH_TRIES) if dual is not None else None
-                    if pol is not None and mem.active is not None:
-                        mem.soft_active = None  # no soft row in the set: the (cheaper) banded path's guess
-                    if pol is None:
-                        mem.hard_at = t1
+            sol = self._solve(t1, v1, a1, gap, v_l, a_l, leader, t_rem, v_set, prev).solution
+            ok = sol.ok
+            if ok:
+                self._memory.ahead_at = t1  # (not before: the step's own search is capped after it)
+            soft = self.paths.get("banded_soft")
+            if ok and sol.status is _IPM and isinstance(soft, BandedSoftPath):
+                # The interior point's answer is the optimum to its tolerance; the exact solve of
+                # the active set its dual shows, when it passes the certificate within
+                # PREPARE_POLISH_TRIES candidates, leaves that set for the next step's soft path.
+                # When it does not, the next step's banded paths would fail as theirs did here:
+                # it goes to the interior point (hard_at), warm from this answer.
+                mem = self._memory
+                dual = mem.dual
+                pol = soft.polish(self._data, dual, budget=PREPARE_POLISH_TRIES) if dual is not None else None
+                if pol is not None and mem.active is not None:
+                    mem.soft_active = None  # no soft row in the set: the (cheaper) banded path's guess
+                if pol is None:
+                    mem.hard_at = t1
         except Exception:  # the next step solves its own QP anyway: only the guess is lost
             ok = False
         finally:
@@ -624,12 +631,12 @@ class MpcQpController(Controller):
             self.prepare_failures += 1
 
     def _steady(self, t: float, v0: float, a0: float, gap: float, v_l: float, a_l: float, t_rem: float,
-                v_set: float) -> Steady | None:
+                v_set: float, count: bool = True) -> Steady | None:
         """The steady lane's answer for a step with a leader (None: the solve chain's turn, nothing written)."""
         chain = self._chain
         if chain.pending:
             chain.learn()  # (as _solve does first)
-        return self._lane.try_step(t, v0, a0, gap, v_l, a_l, t_rem, v_set)  # type: ignore[union-attr]
+        return self._lane.try_step(t, v0, a0, gap, v_l, a_l, t_rem, v_set, count)  # type: ignore[union-attr]
 
     def _plan(self, t0: float, v0: float, a0: float, gap0: float, v_l: float, a_l: float,
               leader: bool, t_rem: float, v_set: float, prev: Plan | None) -> Plan:

@@ -105,12 +105,13 @@ class SteadyLane:
         self._inside = step._regulate_inside
 
     def try_step(self, t: float, v0: float, a0: float, gap: float, v_l: float, a_l: float, t_rem: float,
-                 v_set: float) -> Steady | None:
+                 v_set: float, count: bool = True) -> Steady | None:
         """The parametric answer of a step with a leader, or None (nothing written then).
 
         The arguments are what :meth:`StepData.begin` takes for a leader (finite ``v0``,
         ``a0``; ``t_rem`` the engagement's remaining time); the previous plan is not
-        read (the parametric path needs a constant jerk limit).
+        read (the parametric path needs a constant jerk limit). ``count = False``: the
+        path's ``hits`` are left as they are (a prepared step's solve is not counted).
         """
         NT = self._NT
         # begin()'s horizon: t_rem <= 0 (or NaN), or inside N dt with regulate_inside, plan over N dt.
@@ -152,5 +153,5 @@ class SteadyLane:
         d.vq, d.n_track, d.fast_ok = vq, 0, False
         d.param_key = key
         d.stage = _GRID
-        path.accept(pm, out, th, t, uniform)
+        path.accept(pm, out, th, t, uniform, count)
         return Steady(pm, out, tk, hs, t, _perf() - t1)

@@ -113,9 +113,11 @@ class ParametricPath:
         self.accept(pm, out, th, step.t0, step.uniform)
         return Solution(_PARAMETRIC, True, zs, vl, al, 0, time.perf_counter() - t1)
 
-    def accept(self, pm: ParametricMap, out: FloatArray, th: FloatArray, t0: float, uniform: bool) -> None:
-        """Count and record an answer of :meth:`search` (the step's time and whether its grid is uniform)."""
-        self.hits += 1
+    def accept(self, pm: ParametricMap, out: FloatArray, th: FloatArray, t0: float, uniform: bool,
+               count: bool = True) -> None:
+        """Count (unless ``count`` is False) and record an answer of :meth:`search` at time ``t0``."""
+        if count:
+            self.hits += 1
         # The whole primal and the dual are only built if a later step needs a warm start.
         mem = self._memory
         mem.record_lazy(pm, out, th, t0, uniform)
