@@ -539,21 +539,21 @@ class SafetyShield(Controller):
             v_l1 = v_l - D_l * dt
             if 0.0 > v_l1:
                 v_l1 = 0.0
-            track = self._track = (age + dt, gap + dx_l - dx_f, v_l1)
+            age, gap = age + dt, gap + dx_l - dx_f
         g = obs.gap
         seen = math.isfinite(g) and math.isfinite(obs.v_l) and math.isfinite(obs.a_l) \
             and g <= self._range  # obs.has_leader, inline
         hold_s = self._hold_s
-        if seen and (track is None or g <= track[1] + self._jump_tol or track[0] > hold_s):
+        if seen and (track is None or g <= gap + self._jump_tol or age > hold_s):
             self._track = (0.0, g, obs.v_l)
             return obs
-        if self._track is not None and self._track[0] <= hold_s:
+        if track is not None and age <= hold_s:
+            self._track = (age, gap, v_l1)  # the propagated track (built only when it is kept)
             self.held_steps += 1
-            _, gap, v_l = self._track
-            a_l = -self.D_l if v_l > 0.0 else 0.0
+            a_l = -self.D_l if v_l1 > 0.0 else 0.0
             if seen and obs.gap < gap:
                 return obs
-            return Observation(obs.t, obs.v, obs.a, gap, v_l, a_l, obs.a_cmd)
+            return Observation(obs.t, obs.v, obs.a, gap, v_l1, a_l, obs.a_cmd)
         self._track = None
         return obs
 

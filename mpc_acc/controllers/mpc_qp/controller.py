@@ -715,7 +715,7 @@ class MpcQpController(Controller):
                         "h": self._data.h, "mode": "follow"}
                 self._last_solved, self._last_built, self._last_plan_step = steady, None, self._step_no
                 # clip_jerk(jerk, a0, jl0, cfg) with its limits' constants (a constant jerk limit), inline.
-                jerk = float(steady.out[steady.pm.n_check + self._iu])
+                jerk = steady.out.item(steady.pm.n_check + self._iu)  # (a Python float)
                 if not math.isfinite(jerk):
                     jerk = 0.0
                 a_lo, a_hi, dt = self._clip_limits

@@ -48,6 +48,7 @@ FloatArray = npt.NDArray[np.float64]
 _GRID = Stage.GRID
 _regime = parametric.regime
 _perf = time.perf_counter
+_new = tuple.__new__
 
 
 class Steady(NamedTuple):
@@ -154,4 +155,4 @@ class SteadyLane:
         d.param_key = key
         d.stage = _GRID
         path.accept(pm, out, th, t, uniform, count)
-        return Steady(pm, out, tk, hs, t, _perf() - t1)
+        return _new(Steady, (pm, out, tk, hs, t, _perf() - t1))  # Steady(...) without its __new__'s frame

@@ -61,6 +61,8 @@ BoolArray = npt.NDArray[np.bool_]
 __all__ = ["DUAL_TOL", "ROW_TOL", "STOP", "THETA", "Factors", "ParametricMap", "build", "prediction_basis", "regime",
            "stop_distance", "stop_regime", "theta"]
 
+_F64 = np.float64
+
 #: Names of the parameter vector's entries (``v_l`` is the leader speed floored at 0).
 THETA = ("1", "gap0", "v0", "a0", "v_l", "a_l", "v_l^2", "v_l*a_l", "a_l^2")
 
@@ -174,9 +176,10 @@ def theta(gap0: float, v0: float, a0: float, v: float, a_l: float,
     """
     vv, va, aa = v * v, v * a_l, a_l * a_l
     norm = 1.0 + abs(gap0) + abs(v0) + abs(a0) + abs(v) + abs(a_l) + vv + abs(va) + aa
+    # (The dtype given: numpy then skips finding it from the entries, ~0.5 of ~1.1 us.)
     if x_stop is not None:
-        return np.array((1.0, gap0, v0, a0, v, a_l, vv, va, aa, x_stop)), norm + abs(x_stop)
-    return np.array((1.0, gap0, v0, a0, v, a_l, vv, va, aa)), norm
+        return np.array((1.0, gap0, v0, a0, v, a_l, vv, va, aa, x_stop), _F64), norm + abs(x_stop)
+    return np.array((1.0, gap0, v0, a0, v, a_l, vv, va, aa), _F64), norm
 
 
 @dataclass(frozen=True)
