@@ -119,3 +119,51 @@ def test_a_nan_command_becomes_braking_towards_a_min_whatever_the_gap(profile, w
         shield.reset(obs)
         cmd = shield.step(obs)
         assert cmd.jerk == want and cmd.fallback and cmd.mode == "fallback" and shield.nan_commands == 1
+
+
+class _Recorder(Controller):
+    """A law that coasts (jerk 0) and keeps what the shield passes on to the certificate."""
+
+    name = "recorder"
+
+    def reset(self, obs: Observation) -> None:
+        pass
+
+    def step(self, obs: Observation) -> Command:
+        return Command(jerk=0.0, info={"status": "coast"})
+
+
+def test_a_vanished_leader_is_held_braking_at_D_l_for_hold_s_then_dropped():
+    # The sensor loses a leader seen at 40 m, 12 m/s (NaN, then a gap that jumps up by 30 m).
+    # For hold_s the shield assumes it brakes at D_l from its last seen state; the follower's
+    # own travel (its odometry, v dt + a dt^2 / 2) closes the gap. Oracle: that kinematics,
+    # stepped here by hand; after hold_s the track is dropped and the sensor's gap counts again.
+    cfg = ControllerConfig(dt=0.1, limits=JIS)
+    shield = SafetyShield(_Recorder(cfg), ShieldConfig(hold_s=1.0, jump_tol=2.0))
+    D_l, dt = shield.D_l, 0.1
+    v, a = 15.0, -0.5
+    first = Observation(0.0, v, a, 40.0, 12.0, 0.0)
+    shield.reset(first)
+    shield.step(first)
+    gap, v_l = 40.0, 12.0
+    for k in range(1, 11):  # ages 0.1 .. 1.0 s: held
+        lost = Observation(k * dt, v, a, math.nan if k % 2 else 70.0 + k, 20.0, 0.0)
+        held = shield._tracked(lost, (v, a))
+        dx_l = max(v_l * dt - 0.5 * D_l * dt * dt, 0.0) if v_l > 0 else 0.0
+        gap, v_l = gap + dx_l - max(v * dt + 0.5 * a * dt * dt, 0.0), max(v_l - D_l * dt, 0.0)
+        assert held.gap == pytest.approx(gap, abs=1e-12) and held.v_l == pytest.approx(v_l, abs=1e-12)
+        assert held.a_l == (-D_l if v_l > 0 else 0.0)
+        assert shield.held_steps == k
+    # Age 1.1 s > hold_s: dropped, the sensor's observation as it is (NaN: no leader)...
+    lost = Observation(1.1, v, a, math.nan, 20.0, 0.0)
+    assert shield._tracked(lost, (v, a)) is lost and shield._track is None and shield.held_steps == 10
+    # ... and the next reading, however far, starts a new track.
+    far = Observation(1.2, v, a, 82.0, 20.0, 0.0)
+    assert shield._tracked(far, (v, a)) is far and shield._track == (0.0, 82.0, 20.0)
+    # A closer sensor reading always wins over the held track.
+    shield.reset(first)
+    shield.step(first)
+    near = Observation(dt, v, a, 70.0, 12.0, 0.0)  # jumped: held
+    assert shield._tracked(near, (v, a)).gap < 40.0
+    closer = Observation(2 * dt, v, a, 5.0, 12.0, 0.0)
+    assert shield._tracked(closer, (v, a)) is closer
