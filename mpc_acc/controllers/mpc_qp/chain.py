@@ -37,7 +37,8 @@ class SolveChain:
     def __init__(self, paths: Sequence[SolvePath], parametric: ParametricPath | None = None) -> None:
         self.paths = tuple(paths)
         self.parametric = parametric
-        self._pending: StepData | None = None
+        self.pending: StepData | None = None
+        """The step whose banded answer waits for :meth:`learn` (None: no lesson pending)."""
 
     def solve(self, step: StepData) -> Solution:
         """The first answer of the paths for the step (built up to each path's stage).
@@ -52,14 +53,9 @@ class SolveChain:
             sol = path.try_solve(step)
             if sol is not None:
                 if self.parametric is not None and (sol.status is _BANDED or sol.status is _BANDED_SOFT):
-                    self._pending = step  # a set with soft rows leaves memory.active None: no map
+                    self.pending = step  # a set with soft rows leaves memory.active None: no map
                 return sol
         raise AssertionError("the last solve path always answers")  # pragma: no cover
-
-    @property
-    def pending(self) -> bool:
-        """Whether a lesson waits for :meth:`learn`."""
-        return self._pending is not None
 
     def learn(self, eager: bool = False) -> bool:
         """Teach the parametric path the last solve's banded answer, if one is pending.
@@ -69,7 +65,7 @@ class SolveChain:
         QP), not only once a second solve was answered by the same system. Returns
         whether there was one.
         """
-        step, self._pending = self._pending, None
+        step, self.pending = self.pending, None
         if step is None or self.parametric is None:
             return False
         self.parametric.learn(step, eager)

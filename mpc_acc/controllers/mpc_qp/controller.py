@@ -634,7 +634,7 @@ class MpcQpController(Controller):
                 v_set: float, count: bool = True) -> Steady | None:
         """The steady lane's answer for a step with a leader (None: the solve chain's turn, nothing written)."""
         chain = self._chain
-        if chain.pending:
+        if chain.pending is not None:
             chain.learn()  # (as _solve does first)
         return self._lane.try_step(t, v0, a0, gap, v_l, a_l, t_rem, v_set, count)  # type: ignore[union-attr]
 
@@ -706,7 +706,10 @@ class MpcQpController(Controller):
         info: dict[str, Any]
         lane = self._lane
         if lane is not None and leader and v0 is not None and a0 is not None:
-            steady = self._steady(obs.t, v0, a0, gap, v_l, a_l, t_rem, v_set)
+            chain = self._chain  # (_steady, inline)
+            if chain.pending is not None:
+                chain.learn()
+            steady = lane.try_step(obs.t, v0, a0, gap, v_l, a_l, t_rem, v_set)
             if steady is not None:
                 # The general path's success below, for the parametric answer (a leader, no arrival ahead).
                 t_arr = eng.t_arrival
