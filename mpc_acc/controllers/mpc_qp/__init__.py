@@ -10,6 +10,7 @@ data            :class:`StepData`: the per-step values (grid, bounds, P and A va
 warm            the last solution (warm start, active set)
 solution        :class:`SolveStatus`, :class:`Solution`, the :class:`SolvePath` protocol
 chain           the solve chain
+lane            the steady lane: a parametric step decided and recorded in one pass
 paths           one module per solve path
 certificate     the optimality checks and their tolerances
 fastpath        the closed-form terminal regulator (math)

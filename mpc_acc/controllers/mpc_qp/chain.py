@@ -40,14 +40,22 @@ class SolveChain:
         self.pending: StepData | None = None
         """The step whose banded answer waits for :meth:`learn` (None: no lesson pending)."""
 
-    def solve(self, step: StepData) -> Solution:
+    def solve(self, step: StepData, searched: tuple[float, int, float, int, float] | None = None) -> Solution:
         """The first answer of the paths for the step (built up to each path's stage).
 
         A lesson of the last solve still pending (:meth:`learn` not called) is taken
         first, before ``step`` is rebuilt for a new observation... so callers that
         never call :meth:`learn` get the same answers, paying for it here.
+        ``searched``: the parametric key whose map search already failed on this
+        step's data (the steady lane's ``refused_key``): the parametric path is
+        skipped, with the key it would have set.
         """
+        skip = None
+        if searched is not None and self.parametric is not None:
+            step.param_key, skip = searched, self.parametric
         for path in self.paths:
+            if path is skip:
+                continue
             if step.stage < path.stage:
                 step.advance(path.stage)
             sol = path.try_solve(step)

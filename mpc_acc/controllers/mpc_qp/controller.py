@@ -111,6 +111,14 @@ Solve order
     (:mod:`~mpc_acc.controllers.mpc_qp.certificate`). The status of each plan
     says which path answered (:class:`~mpc_acc.controllers.mpc_qp.solution.SolveStatus`).
 
+Steady lane
+    A step with a leader and no arrival beyond ``N dt`` first asks the steady
+    lane (``steady_lane``, :mod:`~mpc_acc.controllers.mpc_qp.lane`): the
+    parametric path's preconditions and map search in one pass, without
+    building the step's QP through the chain. It refuses before writing
+    anything; what it accepts is the parametric path's answer, with the same
+    state left behind, bit for bit. The preparation asks it first too.
+
 Options: :class:`~mpc_acc.controllers.mpc_qp.options.MpcQpOptions` (``config.options``).
 """
 
@@ -601,7 +609,9 @@ class MpcQpController(Controller):
         kept = [(path, name, getattr(path, name)) for path, name in self._counters]
         self._data.deadline = time.perf_counter() + self._solve_budget
         try:
-            sol = self._solve(t1, v1, a1, gap, v_l, a_l, leader, t_rem, v_set, prev).solution
+            lane = self._lane
+            searched = lane.refused_key if lane is not None and leader else None
+            sol = self._solve(t1, v1, a1, gap, v_l, a_l, leader, t_rem, v_set, prev, searched).solution
             ok = sol.ok
             if ok:
                 self._memory.ahead_at = t1  # (not before: the step's own search is capped after it)
@@ -643,12 +653,16 @@ class MpcQpController(Controller):
         return self._plan_from(self._solve(t0, v0, a0, gap0, v_l, a_l, leader, t_rem, v_set, prev))
 
     def _solve(self, t0: float, v0: float, a0: float, gap0: float, v_l: float, a_l: float,
-               leader: bool, t_rem: float, v_set: float, prev: Plan | None) -> _Solved:
-        """Solve the step's QP: what its :class:`Plan` is made of (:meth:`_plan_from`)."""
+               leader: bool, t_rem: float, v_set: float, prev: Plan | None,
+               searched: tuple[float, int, float, int, float] | None = None) -> _Solved:
+        """Solve the step's QP: what its :class:`Plan` is made of (:meth:`_plan_from`).
+
+        ``searched``: the steady lane's ``refused_key`` for these data (:meth:`SolveChain.solve`).
+        """
         step = self._data
         self._chain.learn()  # a lesson of the last step that no idle() took: before the data change
         step.begin(t0, v0, a0, gap0, v_l, a_l, leader, t_rem, v_set, prev)
-        sol = self._chain.solve(step)
+        sol = self._chain.solve(step, searched)
         vl, al = sol.v_l, sol.a_l
         if vl is None or al is None:  # (a path gives both or neither)
             vl, al = step.vl, step.al
@@ -745,7 +759,8 @@ class MpcQpController(Controller):
             prev = self._last_plan() if self._data.needs_prev else None
             self._data.deadline = t_start + self._solve_budget
             try:
-                solved = self._solve(obs.t, v0, a0, gap, v_l, a_l, leader, t_rem, v_set, prev)
+                solved = self._solve(obs.t, v0, a0, gap, v_l, a_l, leader, t_rem, v_set, prev,
+                                     lane.refused_key if lane is not None and leader else None)
             except Exception as exc:  # a solver problem must never escape step()
                 err = f"{type(exc).__name__}: {exc}"
                 solved = None

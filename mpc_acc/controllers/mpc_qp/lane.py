@@ -102,6 +102,9 @@ class SteadyLane:
         # Only the plain horizon with one slope speed (vq); an N = 1 horizon with the closed form
         # would be that path's (fast_ok): never the lane's.
         self.enabled = q > 0.0 and not (step.fast_enabled and step.N == 1)
+        self.refused_key: tuple[float, int, float, int, float] | None = None
+        """The parametric key of the last call when it refused after its map search found no map
+        (the parametric path would refuse that step too, after setting it as ``param_key``), else None."""
         self._q = q
         self._inside = step._regulate_inside
 
@@ -114,6 +117,7 @@ class SteadyLane:
         read (the parametric path needs a constant jerk limit). ``count = False``: the
         path's ``hits`` are left as they are (a prepared step's solve is not counted).
         """
+        self.refused_key = None
         NT = self._NT
         # begin()'s horizon: t_rem <= 0 (or NaN), or inside N dt with regulate_inside, plan over N dt.
         if t_rem > 0.0 and not (t_rem < NT and self._inside):
@@ -145,6 +149,7 @@ class SteadyLane:
         t1 = _perf()
         found = path.search(key, Px, gap, v0, a0, v_lp, a_l)
         if found is None:
+            self.refused_key = key
             return None
         pm, out, th = found
         # Accepted: what begin() and the parametric path would have left.

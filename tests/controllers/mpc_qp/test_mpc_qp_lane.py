@@ -73,6 +73,7 @@ class Twin(Controller):
         self.name = a.name
         self.lane_steps = 0
         self.steps = 0
+        self.searched = 0
 
     def _inner(self, c: Controller) -> MpcQpController:
         inner = getattr(c, "inner", c)
@@ -92,6 +93,9 @@ class Twin(Controller):
     def step(self, obs: Observation) -> Command:
         ca, cb = self.a.step(obs), self.b.step(obs)
         self.steps += 1
+        lane = self._inner(self.a)._lane
+        if lane is not None and lane.refused_key is not None:
+            self.searched += 1  # the chain skipped the parametric path's search (the lane's failed already)
         assert _same(_command(ca), _command(cb)), (obs, ca, cb)
         if isinstance(self._inner(self.a)._last_solved, Steady):
             self.lane_steps += 1
@@ -134,8 +138,10 @@ def test_the_lane_leaves_every_step_as_the_solve_chain_does(problem, overrides, 
     res = simulate(sc, twin)
     assert res.metrics["collisions"] == 0
     # The lane answered its share of the steps (the rest went through the chain, as before it).
-    print(problem, overrides, twin.lane_steps, "of", twin.steps)
+    print(problem, overrides, twin.lane_steps, "of", twin.steps, "searched", twin.searched)
     assert twin.lane_steps > share * twin.steps, (twin.lane_steps, twin.steps)
+    # Steps whose map search failed in the lane went on without the parametric path's same search.
+    assert twin.searched > 0
 
 
 def test_a_refused_step_writes_nothing():
