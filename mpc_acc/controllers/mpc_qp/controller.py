@@ -599,6 +599,7 @@ class MpcQpController(Controller):
             try:
                 steady = self._steady(t1, v1, a1, gap, v_l, a_l, t_rem, v_set, count=False)
             except Exception:  # (as below: the next step solves its own QP anyway)
+                self._lane.refused_key = None
                 self.prepare_failures += 1
                 return
             if steady is not None:
@@ -721,9 +722,12 @@ class MpcQpController(Controller):
         lane = self._lane
         if lane is not None and leader and v0 is not None and a0 is not None:
             chain = self._chain  # (_steady, inline)
-            if chain.pending is not None:
-                chain.learn()
-            steady = lane.try_step(obs.t, v0, a0, gap, v_l, a_l, t_rem, v_set)
+            try:  # (free unless it raises: then the general path below solves, and reports its error)
+                if chain.pending is not None:
+                    chain.learn()
+                steady = lane.try_step(obs.t, v0, a0, gap, v_l, a_l, t_rem, v_set)
+            except Exception:
+                steady = lane.refused_key = None
             if steady is not None:
                 # The general path's success below, for the parametric answer (a leader, no arrival ahead).
                 t_arr = eng.t_arrival

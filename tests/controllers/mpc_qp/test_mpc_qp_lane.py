@@ -172,3 +172,34 @@ def test_a_refused_step_writes_nothing():
         assert [k for k in before if not _same(before[k], after[k])] == [], args
     # And the same call as the last step is accepted (the lane is not simply off).
     assert lane.try_step(last.t, last.v, last.a, last.gap, last.v_l, last.a_l, 0.0, v_set) is not None
+
+
+def test_a_lane_that_raises_leaves_the_step_to_the_solve_chain():
+    # step() never raises for a solver problem: a lane that fails (here every call) hands each
+    # step to the chain, which gives the run without the lane, bit for bit.
+    common = ["controller.horizon=50", "controller.options.step_budget=0", "simulation.duration=20"]
+    sc = load_scenario(shipped_path("stop_and_go"), common)
+    off = load_scenario(shipped_path("stop_and_go"), [*common, "controller.options.steady_lane=false"])
+    c = make_controller("mpc-qp", sc.config_for("mpc-qp"))
+    inner = c.inner
+    lane = inner._lane
+    real = lane.try_step
+    calls = {"n": 0}
+
+    def broken(*args, **kw):
+        calls["n"] += 1
+        lane.refused_key = (0.0, 0, 0.0, 0, 0.0)  # a stale key must not be used either
+        raise FloatingPointError("injected")
+
+    def prepared(t, v0, a0, gap, v_l, a_l, t_rem, v_set, count=True):
+        # The preparation keeps the working lane (a failed preparation is another run: no guess).
+        if inner._chain.pending is not None:
+            inner._chain.learn()
+        return real(t, v0, a0, gap, v_l, a_l, t_rem, v_set, count)
+
+    lane.try_step = broken  # the step's call
+    inner._steady = prepared
+    res = simulate(sc, c)
+    ref = simulate(off, make_controller("mpc-qp", off.config_for("mpc-qp")))
+    assert calls["n"] > 100 and c.failures == 0 and c.fallbacks == 0
+    np.testing.assert_array_equal(res.jerk_cmd, ref.jerk_cmd)
