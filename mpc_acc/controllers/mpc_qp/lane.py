@@ -95,7 +95,7 @@ class SteadyLane:
         self._grids = step._grid_cache
         self._P_cache = step.P_cache
         self._dt = step.dt
-        self._a_min, self._a_max, self._jl0 = step.a_min, step.a_max, step.jl0
+        self._a_max, self._jl0 = step.a_max, step.jl0
         self._ends = step._ends
         self._t_accel = path._t_accel
         q = step._slope_step
@@ -130,9 +130,9 @@ class SteadyLane:
         q = self._q
         v_lp = 0.0 if 0.0 > v_l else v_l  # max(v_l, 0.0), written out (begin's and the path's)
         vq = round(v_lp / q) * q
-        # ParametricPath.try_solve's preconditions (leader, n_track = 0 and so not fast_ok).
-        if not (d.acc_plain and d.v_plain and vq == vq and self._a_min <= a0 <= self._a_max
-                and d.bounds_key == (True, v_set)):
+        # ParametricPath.try_solve's preconditions (a leader, n_track = 0 and so not fast_ok).
+        path = self._path
+        if not path.plain(d, a0, vq, v_set):
             return None
         uniform = h == self._dt
         if a0 < 0.0 and speed_floor(v0, a0, hs, self._a_max, self._jl0, self._dt if uniform else None,
@@ -142,7 +142,6 @@ class SteadyLane:
         if reg is None:
             return None
         key = (NT, 0, vq, reg, v_set)
-        path = self._path
         if not path.maps:
             return None
         Px = self._P_cache.get((NT, 0, vq))

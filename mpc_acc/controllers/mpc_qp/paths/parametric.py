@@ -86,8 +86,7 @@ class ParametricPath:
         # Preconditions: the bounds the other paths would write are the ones already there,
         # and the prediction is linear in the data.
         a0, vq = step.a0, step.vq
-        if not (step.leader and step.acc_plain and step.v_plain and not step.fast_ok and vq == vq
-                and self._a_min <= a0 <= self._a_max and step.bounds_key == (True, step.v_set)):
+        if not (step.leader and not step.fast_ok and self.plain(step, a0, vq, step.v_set)):
             return None
         if a0 < 0.0 and step.speed_floor() is not None:  # (no floor without a deceleration)
             return None
@@ -112,6 +111,15 @@ class ParametricPath:
         zs, vl, al = pm.plan(out)
         self.accept(pm, out, th, step.t0, step.uniform)
         return Solution(_PARAMETRIC, True, zs, vl, al, 0, time.perf_counter() - t1)
+
+    def plain(self, step: StepData, a0: float, vq: float, v_set: float) -> bool:
+        """Whether the bounds the other paths would write for ``(a0, v_set)`` are those ``step`` holds.
+
+        The plain acceleration and speed rows (``a0`` within the limits), the steady
+        following's soft rows for ``v_set``, one slope speed ``vq`` (not NaN).
+        """
+        return (step.acc_plain and step.v_plain and vq == vq and self._a_min <= a0 <= self._a_max
+                and step.bounds_key == (True, v_set))
 
     def accept(self, pm: ParametricMap, out: FloatArray, th: FloatArray, t0: float, uniform: bool,
                count: bool = True) -> None:
